@@ -1,0 +1,1 @@
+"""Hydra configs and domain layouts, shipped inside the package as ``eps_torchrl.configs``."""

@@ -1,0 +1,18 @@
+# D1 (appendix A.1): cliff walking in a 7x7 continuous grid. The pit touches the top wall,
+# so the shortest path to the goal skirts the pit's lower edge.
+# Magnitudes: DESIGN.md's starting point (speed <= 0.5/step, noise 0.05, progress scale 10).
+name: d1
+size: 7
+start: [1, 1]
+goal: {x: [5, 5], y: [5, 5]}
+pit: {x: [2, 4], y: [4, 5]}
+walls: []
+floor: {speed_factor: 1.0, noise: 0.05}
+terrain: []
+v_max: 0.5
+start_noise: 0.1
+horizon: 50
+progress_scale: 10.0
+living_reward: -1.0
+goal_reward: 100.0
+pit_reward: -100.0

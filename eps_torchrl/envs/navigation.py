@@ -1,0 +1,122 @@
+"""The batched navigation env: N independent agents stepped with tensor ops, as a TorchRL EnvBase.
+
+The env is stateless between calls: the position and step count travel in the tensordict,
+so a rollout can be stored, resumed or replayed from any step. Its only state is the random
+generator, which :meth:`NavigationEnv.rng_state` exposes for exact checkpoints.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from eps_torchrl.envs.world import NavigationWorld
+
+OBS = "observation"
+STEP_COUNT = "step_count"
+SUCCESS = "success"
+PIT = "pit"
+
+
+class NavigationEnv(EnvBase):
+    """A batch of navigation agents in one domain.
+
+    Args:
+        world: layout + motion model (see :class:`~eps_torchrl.envs.world.NavigationWorld`).
+        batch_size: number of independent envs.
+        seed: seed of the env's own generator (start jitter and motion noise).
+        device: where every tensor lives.
+
+    Examples:
+        >>> from eps_torchrl.envs import make_navigation
+        >>> env = make_navigation("d1", batch_size=4, seed=0)
+        >>> td = env.rollout(10)
+        >>> td["next", "observation"].shape
+        torch.Size([4, 10, 2])
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        world: NavigationWorld,
+        batch_size: int = 1,
+        seed: int = 0,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size={batch_size!r} must be a positive integer")
+        super().__init__(device=device, batch_size=torch.Size([batch_size]))
+        self.world = world.to(self.device)
+        self.layout = world.layout
+        self._rng = torch.Generator(device=self.device)
+        self._make_specs()
+        self.set_seed(seed)
+
+    def _make_specs(self) -> None:
+        n, size = self.batch_size, self.layout.size
+        flag = lambda: Binary(n=1, shape=(*n, 1), dtype=torch.bool, device=self.device)
+        self.observation_spec = Composite(
+            {
+                OBS: Bounded(0.0, float(size), shape=(*n, 2), device=self.device),
+                STEP_COUNT: Bounded(0, self.layout.horizon, shape=(*n, 1), dtype=torch.int64,
+                                    device=self.device),
+                SUCCESS: flag(),
+                PIT: flag(),
+            },
+            shape=n,
+        )
+        self.action_spec = Bounded(-1.0, 1.0, shape=(*n, 2), device=self.device)
+        self.reward_spec = Unbounded(shape=(*n, 1), device=self.device)
+        self.full_done_spec = Composite(
+            done=flag(), terminated=flag(), truncated=flag(), shape=n, device=self.device
+        )
+
+    # ------------------------------------------------------------------ EnvBase API
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        # Fresh values for every env; EnvBase keeps the old ones where "_reset" is False.
+        n = self.batch_size[0]
+        pos = self.world.reset_positions(n, self._rng)
+        false = torch.zeros((n, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {
+                OBS: pos,
+                STEP_COUNT: torch.zeros((n, 1), dtype=torch.int64, device=self.device),
+                SUCCESS: false, PIT: false.clone(),
+                "done": false.clone(), "terminated": false.clone(), "truncated": false.clone(),
+            },
+            batch_size=self.batch_size, device=self.device,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        pos, steps = tensordict[OBS], tensordict[STEP_COUNT] + 1
+        out = self.world.step(pos, tensordict["action"], self._rng)
+        terminated = (out.at_goal | out.in_pit).unsqueeze(-1)
+        truncated = (steps >= self.layout.horizon) & ~terminated
+        return TensorDict(
+            {
+                OBS: out.next_pos,
+                STEP_COUNT: steps,
+                SUCCESS: out.at_goal.unsqueeze(-1),
+                PIT: out.in_pit.unsqueeze(-1),
+                "reward": out.reward.unsqueeze(-1),
+                "done": terminated | truncated,
+                "terminated": terminated,
+                "truncated": truncated,
+            },
+            batch_size=self.batch_size, device=self.device,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng.manual_seed(int(seed) if seed is not None else torch.seed())
+
+    # ------------------------------------------------------------------ checkpoint support
+    def rng_state(self) -> torch.Tensor:
+        """The env generator's state (for exact resume)."""
+        return self._rng.get_state()
+
+    def set_rng_state(self, state: torch.Tensor) -> None:
+        """Restores a state from :meth:`rng_state`."""
+        self._rng.set_state(state)

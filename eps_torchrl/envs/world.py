@@ -1,0 +1,80 @@
+"""The navigation world: one batched step of the domain's dynamics and rewards, in plain torch.
+
+Shared by the batched TorchRL env and the per-step gymnasium env, so both run exactly the
+same dynamics. Knows nothing of TorchRL, humans or learners.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from eps_torchrl.envs.layout import GOAL, PIT, WALL, Layout
+from eps_torchrl.envs.motion import MotionModel, TerrainMotion, cell_index
+
+
+@dataclass
+class Transition:
+    """The outcome of one step for a batch of agents."""
+
+    next_pos: torch.Tensor  # [..., 2]
+    reward: torch.Tensor  # [...]
+    at_goal: torch.Tensor  # [...] bool
+    in_pit: torch.Tensor  # [...] bool
+
+
+class NavigationWorld(nn.Module):
+    """Layout + motion model: samples ``s'``, applies walls, pays progress, goal and pit rewards.
+
+    Args:
+        layout: the domain.
+        motion: the motion model that moves the agent; the layout's true terrain motion by
+            default. Pass a human's belief to simulate the world she imagines.
+    """
+
+    def __init__(self, layout: Layout, motion: MotionModel | None = None) -> None:
+        super().__init__()
+        self.layout = layout
+        self.motion = motion if motion is not None else TerrainMotion(layout)
+        self.register_buffer("cells", layout.cell_grid())
+        self.register_buffer("goal_lo", torch.tensor([layout.goal.x0, layout.goal.y0], dtype=torch.float32))
+        self.register_buffer(
+            "goal_hi", torch.tensor([layout.goal.x1 + 1, layout.goal.y1 + 1], dtype=torch.float32)
+        )
+        self.register_buffer("start", torch.tensor(layout.start_position(), dtype=torch.float32))
+
+    def cell_kind(self, pos: torch.Tensor) -> torch.Tensor:
+        """FLOOR/WALL/PIT/GOAL under each position; anything off the grid counts as wall."""
+        cx, cy = cell_index(pos, self.layout.size)
+        kind = self.cells[cx, cy]
+        off = ((pos < 0) | (pos >= self.layout.size)).any(-1)
+        return torch.where(off, torch.full_like(kind, WALL), kind)
+
+    def goal_distance(self, pos: torch.Tensor) -> torch.Tensor:
+        """Euclidean distance from each position to the nearest point of the goal region."""
+        nearest = torch.maximum(torch.minimum(pos, self.goal_hi), self.goal_lo)
+        return (pos - nearest).norm(dim=-1)
+
+    def reset_positions(self, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """``n`` start positions: the start cell's centre plus uniform jitter of ``start_noise``."""
+        jitter = torch.rand((n, 2), generator=generator, device=self.start.device)
+        return self.start + (2.0 * jitter - 1.0) * self.layout.start_noise
+
+    def step(
+        self, pos: torch.Tensor, action: torch.Tensor, generator: torch.Generator | None = None
+    ) -> Transition:
+        """One step: Gaussian move, walls hold the agent in place, rewards on the realised move."""
+        mean, std = self.motion(pos, action)
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        proposal = mean + std * noise
+        blocked = self.cell_kind(proposal) == WALL
+        next_pos = torch.where(blocked.unsqueeze(-1), pos, proposal)
+        kind = self.cell_kind(next_pos)
+        at_goal, in_pit = kind == GOAL, kind == PIT
+        lay = self.layout
+        reward = lay.progress_scale * (self.goal_distance(pos) - self.goal_distance(next_pos))
+        reward = reward + lay.living_reward
+        reward = reward + lay.goal_reward * at_goal + lay.pit_reward * in_pit
+        return Transition(next_pos=next_pos, reward=reward, at_goal=at_goal, in_pit=in_pit)
