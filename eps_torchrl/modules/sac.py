@@ -1,0 +1,64 @@
+"""SAC actor and critic builders from TorchRL parts (TanhNormal actor, twin Q critic)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.data import TensorSpec
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+
+OBS_KEY = "observation"
+
+
+def _mlp(in_features: int, out_features: int, hidden: Sequence[int],
+         device: torch.device | str) -> MLP:
+    return MLP(in_features=in_features, out_features=out_features, num_cells=list(hidden),
+               activation_class=nn.ReLU, device=device)
+
+
+def make_sac_actor(
+    obs_dim: int,
+    action_spec: TensorSpec,
+    hidden: Sequence[int] = (256, 256),
+    obs_key: str = OBS_KEY,
+    device: torch.device | str = "cpu",
+) -> ProbabilisticActor:
+    """A TanhNormal policy ``a ~ tanh(N(mu(s), sigma(s)))`` scaled to the action spec's box.
+
+    Args:
+        obs_dim: size of the observation vector.
+        action_spec: a bounded spec; its low/high bound the squashed action.
+        hidden: hidden layer widths (ReLU), 2x256 as in the SAC code the paper built on.
+        obs_key: the observation key the policy reads.
+        device: where the parameters live.
+    """
+    action_dim = action_spec.shape[-1]
+    net = nn.Sequential(
+        _mlp(obs_dim, 2 * action_dim, hidden, device),
+        NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
+    )
+    module = TensorDictModule(net, in_keys=[obs_key], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        module,
+        in_keys=["loc", "scale"],
+        spec=action_spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+        return_log_prob=False,
+        default_interaction_type="random",
+    )
+
+
+def make_sac_qvalue(
+    obs_dim: int,
+    action_dim: int,
+    hidden: Sequence[int] = (256, 256),
+    obs_key: str = OBS_KEY,
+    device: torch.device | str = "cpu",
+) -> ValueOperator:
+    """A Q critic ``Q(s, a)`` on the concatenated observation and action; SACLoss twins it."""
+    return ValueOperator(_mlp(obs_dim + action_dim, 1, hidden, device), in_keys=[obs_key, "action"],
+                         out_keys=["state_action_value"])

@@ -1,0 +1,128 @@
+"""The typed recipe config (hydra schema) and its start-up checks.
+
+Every recipe composes ``configs/<method>.yaml`` on top of :class:`RecipeConfig`, so hydra
+rejects unknown keys and ill-typed values before anything runs; :func:`validate` checks the
+ranges hydra cannot (one line naming the value and what is allowed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+from eps_torchrl.envs.layout import Layout
+from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
+
+
+class ConfigError(ValueError):
+    """A config value is out of range; the message names the key, the value and what is allowed."""
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "wandb"  # wandb | csv | none
+    mode: str = "offline"  # W&B only: offline | online | disabled
+    project: str = "eps_torchrl"
+
+
+@dataclass
+class CollectConfig:
+    num_envs: int = 8  # batched envs stepped together by the collector
+    frames_per_batch: int = 200
+    init_random_frames: int = 2000  # uniform random actions, and no updates, before this
+
+
+@dataclass
+class SACConfig:
+    gamma: float = 0.99
+    tau: float = 0.005
+    lr: float = 3e-4
+    hidden: list[int] = field(default_factory=lambda: [256, 256])
+    alpha_init: float = 1.0
+    target_entropy: Any = "auto"  # "auto" = -|A|
+    batch_size: int = 256
+    buffer_size: int = 100_000
+    updates_per_frame: float = 1.0
+    compile: bool = False
+
+
+@dataclass
+class EvalConfig:
+    episodes: int = 100  # deterministic episodes, run as one batched env
+    every: int = 5000  # frames between evaluations (the learning curve)
+    seed: int = 12345
+
+
+@dataclass
+class RecipeConfig:
+    method: str = "sac"
+    domain: Any = MISSING  # a layout (configs/domain/*.yaml)
+    seed: int = 0
+    frames: int = 30_000
+    device: str = "cpu"
+    threads: int = 1  # torch intra-op threads; 1 avoids oversubscription on small machines
+    run_dir: str = MISSING
+    resume: Any = None  # path to a checkpoint (e.g. RUN/checkpoints/last.pt)
+    checkpoint_every: int = 5000
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    collect: CollectConfig = field(default_factory=CollectConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+
+
+def register_schema() -> None:
+    """Stores the schema as ``recipe_schema`` for the recipes' defaults lists."""
+    ConfigStore.instance().store(name="recipe_schema", node=RecipeConfig)
+
+
+def _positive(key: str, value: Any, allow_zero: bool = False) -> None:
+    ok = value >= 0 if allow_zero else value > 0
+    if not ok:
+        allowed = "a non-negative number" if allow_zero else "a positive number"
+        raise ConfigError(f"{key}={value!r} is not allowed; allowed: {allowed}")
+
+
+def validate(cfg: DictConfig) -> Layout:
+    """Checks ranges and consistency of a composed config; returns the parsed layout."""
+    _positive("frames", cfg.frames)
+    _positive("collect.num_envs", cfg.collect.num_envs)
+    _positive("collect.frames_per_batch", cfg.collect.frames_per_batch)
+    _positive("collect.init_random_frames", cfg.collect.init_random_frames, allow_zero=True)
+    if cfg.collect.frames_per_batch % cfg.collect.num_envs:
+        raise ConfigError(
+            f"collect.frames_per_batch={cfg.collect.frames_per_batch} is not allowed; allowed: a "
+            f"multiple of collect.num_envs={cfg.collect.num_envs}"
+        )
+    if cfg.frames % cfg.collect.frames_per_batch:
+        raise ConfigError(
+            f"frames={cfg.frames} is not allowed; allowed: a multiple of "
+            f"collect.frames_per_batch={cfg.collect.frames_per_batch}"
+        )
+    for key in ("lr", "batch_size", "buffer_size"):
+        _positive(f"sac.{key}", cfg.sac[key])
+    _positive("sac.updates_per_frame", cfg.sac.updates_per_frame, allow_zero=True)
+    if not 0 < cfg.sac.gamma <= 1:
+        raise ConfigError(f"sac.gamma={cfg.sac.gamma} is not allowed; allowed: (0, 1]")
+    if not 0 < cfg.sac.tau <= 1:
+        raise ConfigError(f"sac.tau={cfg.sac.tau} is not allowed; allowed: (0, 1]")
+    if not cfg.sac.hidden or any(h <= 0 for h in cfg.sac.hidden):
+        raise ConfigError(f"sac.hidden={list(cfg.sac.hidden)} is not allowed; allowed: positive widths")
+    for key in ("episodes", "every"):
+        _positive(f"eval.{key}", cfg.eval[key])
+    _positive("checkpoint_every", cfg.checkpoint_every)
+    _positive("threads", cfg.threads)
+    if cfg.logger.backend not in BACKENDS:
+        raise ConfigError(f"logger.backend={cfg.logger.backend!r} is not allowed; allowed: {list(BACKENDS)}")
+    if cfg.logger.mode not in WANDB_MODES:
+        raise ConfigError(f"logger.mode={cfg.logger.mode!r} is not allowed; allowed: {list(WANDB_MODES)}")
+    try:
+        torch.device(cfg.device)
+    except RuntimeError as err:
+        raise ConfigError(f"device={cfg.device!r} is not a torch device ({err})") from err
+    if torch.device(cfg.device).type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device={cfg.device!r} is not available; allowed here: 'cpu'")
+    return Layout.from_dict(OmegaConf.to_container(cfg.domain, resolve=True))

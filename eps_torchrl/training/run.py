@@ -1,0 +1,145 @@
+"""What every recipe does around its training loop: set-up, TorchRL parts, and the outputs.
+
+A run directory holds ``eval.json``, ``paths.png``, ``eval_trajectories.pt``,
+``learning_curve.json``, ``checkpoints/last.pt`` and the logger's files.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import EnvBase
+from torchrl.record.loggers import Logger
+
+from eps_torchrl.envs.layout import Layout
+from eps_torchrl.evaluation.plots import save_paths_figure
+from eps_torchrl.evaluation.rollouts import episode_paths
+from eps_torchrl.training.checkpoint import load_checkpoint
+from eps_torchrl.training.config import validate
+from eps_torchrl.training.loggers import make_logger
+from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
+
+
+@dataclass
+class RunSetup:
+    """What :func:`prepare_run` established before any training."""
+
+    layout: Layout
+    run_dir: Path
+    logger: Logger | None
+    checkpoint: dict | None
+    config: dict
+
+
+def seed_everything(seed: int) -> None:
+    """Seeds torch, numpy and random (the envs have their own generators)."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+
+
+def prepare_run(cfg: DictConfig) -> RunSetup:
+    """Validates the config, loads the checkpoint to resume (if any), seeds, makes the logger."""
+    layout = validate(cfg)
+    checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
+    torch.set_num_threads(cfg.threads)
+    seed_everything(cfg.seed)
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config = OmegaConf.to_container(cfg, resolve=True)
+    logger = make_logger(
+        cfg.logger.backend, run_dir, exp_name=f"{cfg.method}-{layout.name}-seed{cfg.seed}",
+        project=cfg.logger.project, mode=cfg.logger.mode, config=config,
+        run_id=checkpoint.get("logger_id") if checkpoint else None,
+    )
+    return RunSetup(layout=layout, run_dir=run_dir, logger=logger, checkpoint=checkpoint,
+                    config=config)
+
+
+def make_collector(env: EnvBase, policy: TensorDictModuleBase, cfg: DictConfig) -> Collector:
+    """A single-process collector of ``cfg.frames`` frames in batches over the batched env."""
+    return Collector(
+        env, policy, frames_per_batch=cfg.collect.frames_per_batch, total_frames=cfg.frames,
+        init_random_frames=cfg.collect.init_random_frames, device=cfg.device,
+        auto_register_policy_transforms=False,
+    )
+
+
+def make_replay_buffer(cfg: DictConfig, transform=None) -> TensorDictReplayBuffer:
+    """Uniform replay over ``[time, env]`` storage (``ndim=2`` keeps trajectories sliceable)."""
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(cfg.sac.buffer_size, ndim=2, device=cfg.device),
+        batch_size=cfg.sac.batch_size, transform=transform, prefetch=None,
+    )
+
+
+def loop_settings(cfg: DictConfig) -> LoopSettings:
+    return LoopSettings(
+        frames=cfg.frames, frames_per_batch=cfg.collect.frames_per_batch,
+        init_random_frames=cfg.collect.init_random_frames,
+        updates_per_frame=cfg.sac.updates_per_frame, eval_every=cfg.eval.every,
+        eval_episodes=cfg.eval.episodes, checkpoint_every=cfg.checkpoint_every,
+        eval_seed=cfg.eval.seed,
+    )
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def finish_run(
+    trainer: OffPolicyTrainer, setup: RunSetup, cfg: DictConfig, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Final deterministic evaluation; writes eval.json, paths.png, eval_trajectories.pt."""
+    metrics, episodes = trainer.evaluate()
+    result: dict[str, Any] = {
+        "method": cfg.method, "domain": setup.layout.name, "seed": cfg.seed,
+        "frames": trainer.frames, "updates": trainer.updates,
+        "wall_seconds": round(trainer.wall_seconds, 2), **metrics, **(extra or {}),
+    }
+    run_dir = setup.run_dir
+    _atomic_write_text(run_dir / "eval.json", json.dumps(result, indent=2) + "\n")
+    save_eval_trajectories(episodes, run_dir / "eval_trajectories.pt")
+    title = (f"{cfg.method.upper()} on {setup.layout.name.upper()}: success "
+             f"{metrics['success_rate']:.0%}, return {metrics['return_mean']:.1f}")
+    save_paths_figure(setup.layout, episode_paths(episodes), run_dir / "paths.png", title=title)
+    trainer.write_history()
+    if setup.logger is not None:
+        for key in ("return_mean", "success_rate", "failure_rate"):
+            setup.logger.log_scalar(f"final/{key}", float(metrics[key]), step=trainer.frames)
+        experiment = getattr(setup.logger, "experiment", None)
+        if hasattr(experiment, "finish"):
+            experiment.finish()
+    return result
+
+
+def save_eval_trajectories(episodes: TensorDictBase, path: Path) -> None:
+    """Saves the evaluation episodes as a TensorDict (load with :func:`load_eval_trajectories`)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(episodes.detach().cpu(), tmp)
+    os.replace(tmp, path)
+
+
+def load_eval_trajectories(path: str | Path) -> TensorDictBase:
+    """Reads ``eval_trajectories.pt`` back as a TensorDict ``[episodes, horizon]``."""
+    return torch.load(path, weights_only=False)
+
+
+__all__ = [
+    "OffPolicyTrainer", "RunSetup", "finish_run", "load_eval_trajectories", "loop_settings",
+    "make_collector", "make_replay_buffer", "prepare_run", "seed_everything",
+]

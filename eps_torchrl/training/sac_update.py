@@ -1,0 +1,77 @@
+"""One SAC gradient step (TorchRL SACLoss + Adam + SoftUpdate), optionally compiled."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from eps_torchrl.modules.sac import make_sac_actor, make_sac_qvalue
+
+LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha")
+
+
+def make_sac_loss(
+    obs_dim: int,
+    action_spec,
+    hidden: tuple[int, ...] = (256, 256),
+    gamma: float = 0.99,
+    alpha_init: float = 1.0,
+    target_entropy: float | str = "auto",
+    deactivate_vmap: bool = False,
+    device: torch.device | str = "cpu",
+) -> SACLoss:
+    """SACLoss on a TanhNormal actor and twin critics, with learned alpha (target -|A| by default)."""
+    actor = make_sac_actor(obs_dim, action_spec, hidden, device=device)
+    qvalue = make_sac_qvalue(obs_dim, action_spec.shape[-1], hidden, device=device)
+    loss = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2", alpha_init=alpha_init,
+                   target_entropy=target_entropy, action_spec=action_spec, delay_qvalue=True,
+                   deactivate_vmap=deactivate_vmap)
+    loss.make_value_estimator(gamma=gamma)
+    return loss
+
+
+class SACUpdater:
+    """Runs ``loss -> backward -> Adam -> Polyak`` for one sampled batch.
+
+    One Adam holds the actor, critic and alpha parameters (Adam is per-parameter, so this
+    equals three optimisers with the same learning rate, at a third of the Python calls).
+    With ``compile=True`` the loss and backward are compiled with ``torch.compile``; the
+    first calls pay the compile time.
+    """
+
+    def __init__(self, loss: SACLoss, lr: float = 3e-4, tau: float = 0.005,
+                 compile: bool = False) -> None:
+        self.loss = loss
+        self.optimizer = torch.optim.Adam(loss.parameters(), lr=lr)
+        self.target = SoftUpdate(loss, tau=tau)
+        self._step: Callable[[TensorDictBase], torch.Tensor] = self._loss_and_grad
+        if compile:
+            self._step = torch.compile(self._loss_and_grad, dynamic=False)
+
+    def _loss_and_grad(self, batch: TensorDictBase) -> torch.Tensor:
+        out = self.loss(batch)
+        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+        total.backward()
+        return torch.stack([out[k].detach() for k in LOSS_KEYS] + [out["alpha"].detach(),
+                                                                   out["entropy"].detach()])
+
+    def __call__(self, batch: TensorDictBase) -> dict[str, float] | torch.Tensor:
+        """One update; returns the stacked detached metrics (actor, qvalue, alpha losses, alpha, entropy)."""
+        self.optimizer.zero_grad(set_to_none=True)
+        metrics = self._step(batch)
+        self.optimizer.step()
+        self.target.step()
+        return metrics
+
+    def state_dict(self) -> dict:
+        return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        self.optimizer.load_state_dict(state["optimizer"])
+
+
+METRIC_NAMES = (*LOSS_KEYS, "alpha", "entropy")

@@ -1,0 +1,80 @@
+"""SAC on the task reward of a navigation domain (the agent's optimum, EPS at lambda = 0).
+
+    python recipes/sac.py domain=d1 seed=0 frames=30000 logger=wandb run_dir=runs/sac_d1
+    python recipes/sac.py resume=runs/sac_d1/checkpoints/last.pt run_dir=runs/sac_d1
+
+Steps: batched env -> Collector -> replay buffer -> SACLoss updates; deterministic
+evaluation every ``eval.every`` frames; eval.json, paths.png, eval_trajectories.pt and
+checkpoints in ``run_dir``.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from omegaconf import DictConfig
+
+from eps_torchrl.envs import LayoutError, make_navigation
+from eps_torchrl.training import SACUpdater, make_sac_loss
+from eps_torchrl.training.checkpoint import CheckpointError
+from eps_torchrl.training.config import ConfigError, register_schema
+from eps_torchrl.training.loop import OffPolicyTrainer
+from eps_torchrl.training.run import (
+    finish_run,
+    loop_settings,
+    make_collector,
+    make_replay_buffer,
+    prepare_run,
+)
+
+register_schema()
+
+
+def train_sac(cfg: DictConfig) -> dict:
+    """Builds the parts, trains (or resumes) and writes the run's outputs."""
+    setup = prepare_run(cfg)
+    layout = setup.layout
+    env = make_navigation(layout, batch_size=cfg.collect.num_envs, seed=cfg.seed, device=cfg.device)
+
+    loss = make_sac_loss(
+        obs_dim=2, action_spec=env.action_spec_unbatched, hidden=tuple(cfg.sac.hidden),
+        gamma=cfg.sac.gamma, alpha_init=cfg.sac.alpha_init,
+        target_entropy=cfg.sac.target_entropy, device=cfg.device,
+    )
+    updater = SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
+    policy = loss.actor_network  # shares its parameters with the loss: updates act at once
+
+    trainer = OffPolicyTrainer(
+        collector=make_collector(env, policy, cfg),
+        buffer=make_replay_buffer(cfg),
+        updater=updater,
+        policy=policy,
+        eval_env_fn=lambda seed, n: make_navigation(layout, batch_size=n, seed=seed,
+                                                    device=cfg.device),
+        settings=loop_settings(cfg),
+        run_dir=setup.run_dir,
+        logger=setup.logger,
+        config=setup.config,
+    )
+    if setup.checkpoint is not None:
+        trainer.resume(setup.checkpoint, must_match=("method", "domain", "seed", "sac", "collect"))
+    trainer.train()
+    return finish_run(trainer, setup, cfg)
+
+
+@hydra.main(config_path="../configs", config_name="sac", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    try:
+        result = train_sac(cfg)
+    except (ConfigError, LayoutError, CheckpointError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(f"{result['method']} {result['domain']} seed {result['seed']}: return "
+          f"{result['return_mean']:.1f} +- {result['return_std']:.1f}, success "
+          f"{result['success_rate']:.0%}, pit {result['failure_rate']:.0%} "
+          f"({result['wall_seconds']:.0f} s) -> {cfg.run_dir}")
+
+
+if __name__ == "__main__":
+    main()
