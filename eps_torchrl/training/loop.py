@@ -205,7 +205,7 @@ class OffPolicyTrainer:
         self.updater.load_state_dict(state["updater"])
         self.buffer.load_state_dict(state["buffer"])
         c = self.collector
-        c.load_state_dict(state["collector"])
+        c.load_state_dict(state["collector"], strict=False)  # env buffers are layout constants
         c._carrier = state["carrier"].clone()
         c._traj_pool.load_state_dict(state["traj_pool"])
         c.env.set_rng_state(state["env_rng"])

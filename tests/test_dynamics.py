@@ -1,0 +1,147 @@
+"""Dynamics of the navigation domains: walls, pit, goal, terrain, seeding, batching."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.envs.utils import check_env_specs
+
+import eps_torchrl  # noqa: F401  (registers the gymnasium ids)
+from eps_torchrl.envs import NavigationWorld, load_layout, make_navigation
+from eps_torchrl.envs.layout import WALL
+
+NORTH, EAST, SOUTH = 0.5, 0.0, -0.5  # heading action = heading / pi
+FULL = 1.0  # speed action for v_max
+
+
+def act(n: int, speed: float, heading: float) -> torch.Tensor:
+    return torch.tensor([[speed, heading]]).expand(n, 2).clone()
+
+
+def policy_of(fn) -> TensorDictModule:
+    """Wraps ``obs -> action`` as a policy module (rollout wraps bare callables otherwise)."""
+    return TensorDictModule(fn, in_keys=["observation"], out_keys=["action"])
+
+
+@pytest.mark.parametrize("domain", ["d1", "d2", "d3", "d4"])
+def test_specs_and_walls_never_entered(domain: str) -> None:
+    env = make_navigation(domain, batch_size=256, seed=1)
+    check_env_specs(env)
+    td = env.rollout(200, break_when_any_done=False)  # random actions, auto-resets
+    world = env.world
+    for key in ("observation", ("next", "observation")):
+        assert (world.cell_kind(td[key].reshape(-1, 2)) != WALL).all()
+
+
+def test_pushing_into_a_wall_holds_the_agent_and_pays_no_progress() -> None:
+    world = NavigationWorld(load_layout("d1"))
+    pos = torch.tensor([[1.1, 3.5]] * 64)  # hugging the west wall
+    out = world.step(pos, act(64, FULL, 1.0), torch.Generator().manual_seed(0))  # heading west
+    assert torch.equal(out.next_pos, pos)
+    assert torch.allclose(out.reward, torch.full((64,), -1.0))
+
+
+def test_pit_ends_the_episode_with_its_penalty() -> None:
+    env = make_navigation("d1", batch_size=32, seed=0)
+    td = env.reset()
+    td["observation"] = torch.tensor([[3.5, 3.8]] * 32)  # just below the pit (y >= 4)
+    td["action"] = act(32, FULL, NORTH)
+    nxt = env.step(td)["next"]
+    assert nxt["pit"].all() and nxt["terminated"].all() and nxt["done"].all()
+    world = env.world
+    progress = 10.0 * (world.goal_distance(td["observation"]) - world.goal_distance(nxt["observation"]))
+    assert torch.allclose(nxt["reward"].squeeze(-1), progress - 1.0 - 100.0, atol=1e-4)
+
+
+def test_goal_ends_the_episode_with_its_reward() -> None:
+    env = make_navigation("d1", batch_size=32, seed=0)
+    td = env.reset()
+    td["observation"] = torch.tensor([[5.5, 4.8]] * 32)  # just below the goal cell (5, 5)
+    td["action"] = act(32, FULL, NORTH)
+    nxt = env.step(td)["next"]
+    assert nxt["success"].all() and nxt["terminated"].all() and not nxt["pit"].any()
+    progress = 10.0 * env.world.goal_distance(td["observation"])  # distance 0 inside the goal
+    assert torch.allclose(nxt["reward"].squeeze(-1), progress - 1.0 + 100.0, atol=1e-4)
+
+
+def test_horizon_truncates() -> None:
+    env = make_navigation("d1", batch_size=8, seed=0)
+    td = env.rollout(60, policy_of(lambda obs: act(8, -1.0, 0.0)), break_when_any_done=False)
+    trunc = td["next", "truncated"].squeeze(-1)
+    assert trunc[:, 49].all() and not trunc[:, :49].any()
+    assert not td["next", "terminated"].any()
+
+
+@pytest.mark.parametrize("domain, factor", [("d3", 0.1), ("d4", 0.85)])
+def test_terrain_scales_speed_and_sets_noise(domain: str, factor: float) -> None:
+    world = NavigationWorld(load_layout(domain))
+    sand = torch.tensor([[1.5, 2.5]])  # column 1 is sand
+    mean, std = world.motion(sand, act(1, FULL, SOUTH))
+    assert torch.allclose(mean - sand, torch.tensor([[0.0, -0.5 * factor]]), atol=1e-6)
+    assert torch.allclose(std, torch.full((1, 2), 0.05))
+    floor = torch.tensor([[5.5, 2.5]])
+    mean, _ = world.motion(floor, act(1, FULL, SOUTH))
+    assert torch.allclose(mean - floor, torch.tensor([[0.0, -0.5]]), atol=1e-6)
+    # Empirical spread of the sampled moves matches the terrain's noise.
+    pos = floor.expand(20000, 2)
+    out = world.step(pos, act(20000, FULL, SOUTH), torch.Generator().manual_seed(3))
+    assert abs((out.next_pos - pos)[:, 0].std().item() - 0.05) < 0.002
+
+
+def test_a_seed_replays_exactly_and_seeds_differ() -> None:
+    def trajectory(seed: int) -> torch.Tensor:
+        env = make_navigation("d2", batch_size=16, seed=seed)
+        actions = torch.Generator().manual_seed(7)
+        policy = policy_of(lambda obs: 2 * torch.rand(16, 2, generator=actions) - 1)
+        return env.rollout(80, policy, break_when_any_done=False)["next", "observation"]
+
+    assert torch.equal(trajectory(5), trajectory(5))
+    assert not torch.equal(trajectory(5), trajectory(6))
+
+
+def test_gym_env_runs_the_same_dynamics_as_the_batched_env() -> None:
+    gym_env = gym.make("eps_torchrl/NavD1-v0").unwrapped
+    env = make_navigation("d1", batch_size=1, seed=11)
+    td = env.reset()
+    obs, _ = gym_env.reset(seed=11)
+    assert np.allclose(obs, td["observation"][0].numpy())
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        a = rng.uniform(-1, 1, size=2).astype(np.float32)
+        td["action"] = torch.as_tensor(a).unsqueeze(0)
+        td = env.step(td)
+        obs, reward, terminated, truncated, _ = gym_env.step(a)
+        nxt = td["next"]
+        assert np.allclose(obs, nxt["observation"][0].numpy())
+        assert reward == pytest.approx(nxt["reward"].item(), abs=1e-5)
+        assert terminated == nxt["terminated"].item()
+        if terminated or truncated:
+            break
+        td = td["next"].exclude("reward")
+
+
+def test_collector_partial_resets_keep_each_env_continuous() -> None:
+    env = make_navigation("d1", batch_size=4, seed=0)
+    policy = policy_of(lambda obs: torch.tensor([[1.0, 0.25]]).expand(4, 2).clone())
+    collector = Collector(env, policy, frames_per_batch=400, total_frames=400)
+    batch = next(iter(collector))
+    collector.shutdown()
+    done = batch["next", "done"].squeeze(-1)[:, :-1]
+    nxt, obs = batch["next", "observation"][:, :-1], batch["observation"][:, 1:]
+    assert done.any() and (~done).any()
+    assert torch.equal(nxt[~done], obs[~done])
+    # After a done, the next step starts again at the start cell.
+    assert ((obs[done] - torch.tensor([1.5, 1.5])).abs() <= 0.1 + 1e-6).all()
+
+
+def test_bad_env_arguments() -> None:
+    with pytest.raises(ValueError, match="batch_size=0 must be a positive integer"):
+        make_navigation("d1", batch_size=0)
+    env = make_navigation("d1", batch_size=2)
+    with pytest.raises(Exception):  # noqa: B017 - torchrl raises on a wrong batch shape
+        env.step(TensorDict({"action": torch.zeros(3, 2)}, batch_size=[3]))

@@ -1,0 +1,77 @@
+"""Layout validation: every bad layout fails with a message naming the value."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import yaml
+
+from eps_torchrl.envs import Layout, LayoutError, available_domains, load_layout
+from eps_torchrl.envs.domains import domain_dir
+from eps_torchrl.envs.layout import GOAL, PIT, WALL
+
+
+def d1() -> dict:
+    return yaml.safe_load((domain_dir() / "d1.yaml").read_text())
+
+
+def test_shipped_domains_load() -> None:
+    assert available_domains() == ["d1", "d2", "d3", "d4"]
+    for name in available_domains():
+        layout = load_layout(name)
+        grid = layout.cell_grid()
+        assert (grid[0, :] == WALL).all() and (grid[:, -1] == WALL).all()
+        assert layout.name == name
+
+
+def test_d1_geometry_matches_design() -> None:
+    grid = load_layout("d1").cell_grid()
+    assert grid[5, 5] == GOAL
+    assert all(grid[x, y] == PIT for x in range(2, 5) for y in range(4, 6))
+    d3 = load_layout("d3")
+    g3 = d3.cell_grid()
+    assert g3[5, 5] == PIT and g3[5, 1] == GOAL
+    assert all(g3[x, y] == WALL for x in range(2, 5) for y in range(2, 4))
+    names = d3.terrain_name_grid()
+    assert names[3][4] == "ice" and names[1][2] == "sand" and names[3][1] == "sand"
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.update(start=[0, 3]), "start=[0, 3] is in a wall"),
+        (lambda d: d.update(start=[3, 4]), "is in the pit"),
+        (lambda d: d.update(goal={"x": [4, 5], "y": [5, 5]}), "goal and pit overlap"),
+        (lambda d: d.update(pit={"x": [2, 7], "y": [4, 5]}), "pit.x=[2, 7] is off the grid"),
+        (lambda d: d.update(terrain=[{"name": "ice", "x": [1, 9], "y": [1, 1]}]), "off the grid"),
+        (lambda d: d.update(colour="red"), "unknown key(s) ['colour']"),
+        (lambda d: d.update(v_max=0), "v_max=0.0 must be > 0"),
+        (lambda d: d.update(floor={"noise": -1}), "floor.noise=-1.0 must be > 0"),
+        (lambda d: d.update(terrain=[{"name": "sand", "x": [1, 1], "y": [1, 1], "speed_factor": 0}]),
+         "speed_factor=0.0 must be > 0"),
+        (lambda d: d.update(horizon=2.5), "horizon=2.5 must be an integer"),
+        (lambda d: d.pop("goal"), "missing required key 'goal'"),
+    ],
+)
+def test_bad_layouts_name_the_value(edit, message: str) -> None:
+    data = copy.deepcopy(d1())
+    edit(data)
+    with pytest.raises(LayoutError) as err:
+        Layout.from_dict(data)
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_unknown_domain_lists_the_allowed_ones() -> None:
+    with pytest.raises(LayoutError, match=r"unknown domain 'd9'; allowed: \['d1', 'd2', 'd3', 'd4'\]"):
+        load_layout("d9")
+
+
+def test_layout_file_errors(tmp_path) -> None:
+    with pytest.raises(LayoutError, match="does not exist"):
+        load_layout(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("size: [\n")
+    with pytest.raises(LayoutError, match="not valid yaml"):
+        load_layout(bad)

@@ -1,0 +1,125 @@
+"""The SAC recipe end to end on tiny budgets: outputs, loggers, exact resume, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from eps_torchrl.training.run import load_eval_trajectories
+
+from helpers import REPO, load_recipe
+
+sac = load_recipe("sac")
+TINY = ["frames=400", "collect.frames_per_batch=100", "collect.num_envs=4",
+        "collect.init_random_frames=200", "sac.hidden=[32,32]", "sac.batch_size=32",
+        "sac.buffer_size=2000", "eval.episodes=8", "eval.every=200", "checkpoint_every=200"]
+
+
+def config(run_dir: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        return compose("sac", overrides=[*TINY, f"run_dir={run_dir}", *overrides])
+
+
+@pytest.mark.parametrize("logger", ["none", "csv", "wandb"])
+def test_tiny_run_writes_the_recipe_contract(tmp_path: Path, logger: str) -> None:
+    run = tmp_path / logger
+    result = sac.train_sac(config(run, f"logger={logger}"))
+    saved = json.loads((run / "eval.json").read_text())
+    assert saved == result
+    for key in ("method", "domain", "seed", "frames", "return_mean", "return_std",
+                "success_rate", "failure_rate", "episodes", "wall_seconds"):
+        assert key in saved
+    assert saved["method"] == "sac" and saved["domain"] == "d1" and saved["frames"] == 400
+    assert saved["episodes"] == 8 and 0.0 <= saved["success_rate"] <= 1.0
+    episodes = load_eval_trajectories(run / "eval_trajectories.pt")
+    assert episodes.batch_size == torch.Size([8, 50]) and "mask" in episodes.keys()
+    assert (run / "paths.png").stat().st_size > 1000
+    assert (run / "checkpoints" / "last.pt").is_file()
+    curve = json.loads((run / "learning_curve.json").read_text())
+    assert [row["frames"] for row in curve] == [200, 400]
+    if logger == "csv":
+        scalars = list((run / "logs").rglob("eval/return_mean.csv"))
+        assert scalars and scalars[0].read_text().strip()
+    if logger == "wandb":
+        assert list((run / "wandb").glob("offline-run-*"))
+
+
+def _actor_state(run_dir: Path) -> dict[str, torch.Tensor]:
+    state = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=False)
+    return state["updater"]["loss"]
+
+
+def test_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
+    full = sac.train_sac(config(tmp_path / "full", "logger=none"))
+    half = tmp_path / "half"
+    sac.train_sac(config(half, "logger=none", "frames=200"))
+    resumed = sac.train_sac(
+        config(half, "logger=none", f"resume={half / 'checkpoints' / 'last.pt'}")
+    )
+    for key in ("frames", "updates", "return_mean", "return_std", "success_rate"):
+        assert resumed[key] == full[key], key
+    a, b = _actor_state(tmp_path / "full"), _actor_state(half)
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    ea = load_eval_trajectories(tmp_path / "full" / "eval_trajectories.pt")
+    eb = load_eval_trajectories(half / "eval_trajectories.pt")
+    assert torch.equal(ea["next", "observation"], eb["next", "observation"])
+
+
+def test_two_seeded_runs_are_identical_and_seeds_differ(tmp_path: Path) -> None:
+    a = sac.train_sac(config(tmp_path / "a", "logger=none", "frames=200"))
+    b = sac.train_sac(config(tmp_path / "b", "logger=none", "frames=200"))
+    c = sac.train_sac(config(tmp_path / "c", "logger=none", "frames=200", "seed=1"))
+    assert a["return_mean"] == b["return_mean"]
+    sa, sb, sc = (_actor_state(tmp_path / k) for k in "abc")
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    assert not all(torch.equal(sa[k], sc[k]) for k in sa)
+
+
+def test_resume_refuses_a_checkpoint_of_another_domain(tmp_path: Path) -> None:
+    run = tmp_path / "r"
+    sac.train_sac(config(run, "logger=none", "frames=200"))
+    with pytest.raises(ValueError, match="checkpoint has domain="):
+        sac.train_sac(config(tmp_path / "o", "logger=none", "domain=d2",
+                             f"resume={run / 'checkpoints' / 'last.pt'}"))
+
+
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(REPO / "recipes" / "sac.py"), *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["frames=0"], "frames=0 is not allowed; allowed: a positive number"),
+        (["frames=450"], "frames=450 is not allowed; allowed: a multiple of collect.frames_per_batch=200"),
+        (["logger.backend=tensorboardx"], "logger.backend='tensorboardx' is not allowed"),
+        (["domain.start=[0,0]"], "start=[0, 0] is in a wall"),
+        (["domain=d9"], "Could not find 'domain/d9'"),
+        (["no_such_key=1"], "no_such_key"),
+        (["frames=abc"], "frames"),
+        (["resume=/nonexistent/last.pt"], "checkpoint file does not exist"),
+    ],
+)
+def test_bad_input_fails_before_training(tmp_path: Path, args: list[str], message: str) -> None:
+    out = cli(*args, f"run_dir={tmp_path / 'run'}", "logger=none", cwd=tmp_path)
+    assert out.returncode != 0
+    assert message in out.stderr
+    assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_corrupt_checkpoint_is_refused_and_left_alone(tmp_path: Path) -> None:
+    bad = tmp_path / "last.pt"
+    bad.write_bytes(b"not a checkpoint")
+    out = cli(f"resume={bad}", f"run_dir={tmp_path / 'run'}", "logger=none", cwd=tmp_path)
+    assert out.returncode == 2
+    assert "checkpoint is corrupt" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert bad.read_bytes() == b"not a checkpoint"
