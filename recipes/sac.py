@@ -35,12 +35,14 @@ def train_sac(cfg: DictConfig) -> dict:
     """Builds the parts, trains (or resumes) and writes the run's outputs."""
     setup = prepare_run(cfg)
     layout = setup.layout
-    env = make_navigation(layout, batch_size=cfg.collect.num_envs, seed=cfg.seed, device=cfg.device)
+    env = make_navigation(layout, batch_size=cfg.collect.num_envs, seed=cfg.seed, device=cfg.device,
+                          exploring_starts=cfg.collect.exploring_starts)
 
     loss = make_sac_loss(
         obs_dim=2, action_spec=env.action_spec_unbatched, hidden=tuple(cfg.sac.hidden),
         gamma=cfg.sac.gamma, alpha_init=cfg.sac.alpha_init,
-        target_entropy=cfg.sac.target_entropy, device=cfg.device,
+        target_entropy=cfg.sac.target_entropy, obs_range=(0.0, float(layout.size)),
+        device=cfg.device,
     )
     updater = SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
     policy = loss.actor_network  # shares its parameters with the loss: updates act at once

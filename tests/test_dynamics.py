@@ -65,7 +65,8 @@ def test_goal_ends_the_episode_with_its_reward() -> None:
     td["action"] = act(32, FULL, NORTH)
     nxt = env.step(td)["next"]
     assert nxt["success"].all() and nxt["terminated"].all() and not nxt["pit"].any()
-    progress = 10.0 * env.world.goal_distance(td["observation"])  # distance 0 inside the goal
+    world = env.world
+    progress = 10.0 * (world.goal_distance(td["observation"]) - world.goal_distance(nxt["observation"]))
     assert torch.allclose(nxt["reward"].squeeze(-1), progress - 1.0 + 100.0, atol=1e-4)
 
 
@@ -145,3 +146,20 @@ def test_bad_env_arguments() -> None:
     env = make_navigation("d1", batch_size=2)
     with pytest.raises(Exception):  # noqa: B017 - torchrl raises on a wrong batch shape
         env.step(TensorDict({"action": torch.zeros(3, 2)}, batch_size=[3]))
+
+
+def test_exploring_starts_cover_the_free_floor_and_default_to_the_start() -> None:
+    world = NavigationWorld(load_layout("d3"))
+    g = torch.Generator().manual_seed(0)
+    plain = world.reset_positions(1000, g)
+    assert ((plain - torch.tensor([1.5, 5.5])).abs() <= 0.1 + 1e-6).all()
+    anywhere = world.reset_positions(4000, g, exploring_starts=1.0)
+    kinds = world.cell_kind(anywhere)
+    assert (kinds == 0).all()  # FLOOR only: never a wall, the pit or the goal
+    cells = {tuple(c) for c in anywhere.floor().long().tolist()}
+    assert len(cells) == int((world.cells == 0).sum())
+    half = world.reset_positions(4000, g, exploring_starts=0.5)
+    at_start = ((half - torch.tensor([1.5, 5.5])).abs() <= 0.1 + 1e-6).all(-1).float().mean()
+    assert 0.45 < at_start.item() < 0.6
+    with pytest.raises(ValueError, match=r"exploring_starts=1.5 must be in \[0, 1\]"):
+        make_navigation("d1", exploring_starts=1.5)

@@ -48,6 +48,7 @@ def make_navigation(
     seed: int = 0,
     device: torch.device | str = "cpu",
     motion: MotionModel | None = None,
+    exploring_starts: float = 0.0,
 ) -> NavigationEnv:
     """Builds the batched navigation env of a domain.
 
@@ -58,10 +59,12 @@ def make_navigation(
         device: torch device of all tensors.
         motion: the motion model; the layout's true terrain motion when ``None``. Pass a
             human's belief to build the world she imagines.
+        exploring_starts: probability that a training episode starts anywhere on the free
+            floor rather than at the start cell; 0 (the default) for evaluation.
 
     Returns:
         A :class:`NavigationEnv` with batch size ``[batch_size]``.
     """
     layout = load_layout(domain)
     return NavigationEnv(NavigationWorld(layout, motion), batch_size=batch_size, seed=seed,
-                         device=device)
+                         device=device, exploring_starts=exploring_starts)

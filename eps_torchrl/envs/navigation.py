@@ -28,6 +28,8 @@ class NavigationEnv(EnvBase):
         batch_size: number of independent envs.
         seed: seed of the env's own generator (start jitter and motion noise).
         device: where every tensor lives.
+        exploring_starts: probability that an episode starts anywhere on the free floor
+            instead of the start cell (a training aid; keep 0 for evaluation).
 
     Examples:
         >>> from eps_torchrl.envs import make_navigation
@@ -45,9 +47,13 @@ class NavigationEnv(EnvBase):
         batch_size: int = 1,
         seed: int = 0,
         device: torch.device | str = "cpu",
+        exploring_starts: float = 0.0,
     ) -> None:
         if not isinstance(batch_size, int) or batch_size < 1:
             raise ValueError(f"batch_size={batch_size!r} must be a positive integer")
+        if not 0.0 <= exploring_starts <= 1.0:
+            raise ValueError(f"exploring_starts={exploring_starts!r} must be in [0, 1]")
+        self.exploring_starts = float(exploring_starts)
         super().__init__(device=device, batch_size=torch.Size([batch_size]))
         self.world = world.to(self.device)
         self.layout = world.layout
@@ -78,7 +84,7 @@ class NavigationEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
         # Fresh values for every env; EnvBase keeps the old ones where "_reset" is False.
         n = self.batch_size[0]
-        pos = self.world.reset_positions(n, self._rng)
+        pos = self.world.reset_positions(n, self._rng, self.exploring_starts)
         false = torch.zeros((n, 1), dtype=torch.bool, device=self.device)
         return TensorDict(
             {

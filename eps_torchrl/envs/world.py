@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from eps_torchrl.envs.layout import GOAL, PIT, WALL, Layout
+from eps_torchrl.envs.layout import FLOOR, GOAL, PIT, WALL, Layout
 from eps_torchrl.envs.motion import MotionModel, TerrainMotion, cell_index
 
 
@@ -39,11 +39,12 @@ class NavigationWorld(nn.Module):
         self.layout = layout
         self.motion = motion if motion is not None else TerrainMotion(layout)
         self.register_buffer("cells", layout.cell_grid())
-        self.register_buffer("goal_lo", torch.tensor([layout.goal.x0, layout.goal.y0], dtype=torch.float32))
-        self.register_buffer(
-            "goal_hi", torch.tensor([layout.goal.x1 + 1, layout.goal.y1 + 1], dtype=torch.float32)
-        )
+        goal = layout.goal
+        centre = [(goal.x0 + goal.x1 + 1) / 2.0, (goal.y0 + goal.y1 + 1) / 2.0]
+        self.register_buffer("goal_centre", torch.tensor(centre, dtype=torch.float32))
         self.register_buffer("start", torch.tensor(layout.start_position(), dtype=torch.float32))
+        floor = (self.cells == FLOOR).nonzero().to(torch.float32)  # [n_free, 2] cell corners
+        self.register_buffer("floor_cells", floor)
 
     def cell_kind(self, pos: torch.Tensor) -> torch.Tensor:
         """FLOOR/WALL/PIT/GOAL under each position; anything off the grid counts as wall."""
@@ -53,14 +54,34 @@ class NavigationWorld(nn.Module):
         return torch.where(off, torch.full_like(kind, WALL), kind)
 
     def goal_distance(self, pos: torch.Tensor) -> torch.Tensor:
-        """Euclidean distance from each position to the nearest point of the goal region."""
-        nearest = torch.maximum(torch.minimum(pos, self.goal_hi), self.goal_lo)
-        return (pos - nearest).norm(dim=-1)
+        """Euclidean distance from each position to the goal region's centre.
 
-    def reset_positions(self, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        """``n`` start positions: the start cell's centre plus uniform jitter of ``start_noise``."""
-        jitter = torch.rand((n, 2), generator=generator, device=self.start.device)
-        return self.start + (2.0 * jitter - 1.0) * self.layout.start_noise
+        The centre (not the nearest point of the region) makes the progress reward point
+        into the goal cell: next to the pit in D1 the nearest point is the goal's corner,
+        whose straight line cuts through the pit.
+        """
+        return (pos - self.goal_centre).norm(dim=-1)
+
+    def reset_positions(
+        self, n: int, generator: torch.Generator | None = None, exploring_starts: float = 0.0
+    ) -> torch.Tensor:
+        """``n`` start positions: the start cell's centre plus uniform jitter of ``start_noise``.
+
+        With ``exploring_starts = p``, each episode instead starts with probability ``p``
+        anywhere on the free floor (Sutton & Barto's exploring starts): a training aid for
+        domains whose goal a random walk from the start almost never reaches. Evaluation
+        always uses the layout's start.
+        """
+        device = self.start.device
+        jitter = torch.rand((n, 2), generator=generator, device=device)
+        pos = self.start + (2.0 * jitter - 1.0) * self.layout.start_noise
+        # Draw the alternatives even when p == 0 so the generator's stream does not depend on p.
+        floor = self.floor_cells
+        pick = torch.randint(len(floor), (n,), generator=generator, device=device)
+        inside = 0.05 + 0.9 * torch.rand((n, 2), generator=generator, device=device)
+        anywhere = floor[pick] + inside
+        explore = torch.rand((n, 1), generator=generator, device=device) < exploring_starts
+        return torch.where(explore, anywhere, pos)
 
     def step(
         self, pos: torch.Tensor, action: torch.Tensor, generator: torch.Generator | None = None

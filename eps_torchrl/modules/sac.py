@@ -13,10 +13,28 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 OBS_KEY = "observation"
 
 
+class ScaledInputMLP(nn.Module):
+    """An MLP whose first input (the observation) is mapped affinely to about ``[-1, 1]``.
+
+    Raw positions lie in ``[0, size]``; centring them keeps the ReLU nets well conditioned.
+    Further inputs (the action) are concatenated unchanged.
+    """
+
+    def __init__(self, in_features: int, out_features: int, hidden: Sequence[int],
+                 obs_low: float, obs_high: float, device: torch.device | str) -> None:
+        super().__init__()
+        self.register_buffer("centre", torch.tensor((obs_high + obs_low) / 2.0, device=device))
+        self.register_buffer("half_range", torch.tensor((obs_high - obs_low) / 2.0, device=device))
+        self.mlp = MLP(in_features=in_features, out_features=out_features, num_cells=list(hidden),
+                       activation_class=nn.ReLU, device=device)
+
+    def forward(self, obs: torch.Tensor, *rest: torch.Tensor) -> torch.Tensor:
+        return self.mlp(torch.cat(((obs - self.centre) / self.half_range, *rest), -1))
+
+
 def _mlp(in_features: int, out_features: int, hidden: Sequence[int],
-         device: torch.device | str) -> MLP:
-    return MLP(in_features=in_features, out_features=out_features, num_cells=list(hidden),
-               activation_class=nn.ReLU, device=device)
+         obs_range: tuple[float, float], device: torch.device | str) -> ScaledInputMLP:
+    return ScaledInputMLP(in_features, out_features, hidden, *obs_range, device=device)
 
 
 def make_sac_actor(
@@ -24,6 +42,7 @@ def make_sac_actor(
     action_spec: TensorSpec,
     hidden: Sequence[int] = (256, 256),
     obs_key: str = OBS_KEY,
+    obs_range: tuple[float, float] = (-1.0, 1.0),
     device: torch.device | str = "cpu",
 ) -> ProbabilisticActor:
     """A TanhNormal policy ``a ~ tanh(N(mu(s), sigma(s)))`` scaled to the action spec's box.
@@ -33,11 +52,12 @@ def make_sac_actor(
         action_spec: a bounded spec; its low/high bound the squashed action.
         hidden: hidden layer widths (ReLU), 2x256 as in the SAC code the paper built on.
         obs_key: the observation key the policy reads.
+        obs_range: ``(low, high)`` of the observation, mapped to ``[-1, 1]`` at the input.
         device: where the parameters live.
     """
     action_dim = action_spec.shape[-1]
     net = nn.Sequential(
-        _mlp(obs_dim, 2 * action_dim, hidden, device),
+        _mlp(obs_dim, 2 * action_dim, hidden, obs_range, device),
         NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
     )
     module = TensorDictModule(net, in_keys=[obs_key], out_keys=["loc", "scale"])
@@ -57,8 +77,9 @@ def make_sac_qvalue(
     action_dim: int,
     hidden: Sequence[int] = (256, 256),
     obs_key: str = OBS_KEY,
+    obs_range: tuple[float, float] = (-1.0, 1.0),
     device: torch.device | str = "cpu",
 ) -> ValueOperator:
     """A Q critic ``Q(s, a)`` on the concatenated observation and action; SACLoss twins it."""
-    return ValueOperator(_mlp(obs_dim + action_dim, 1, hidden, device), in_keys=[obs_key, "action"],
+    return ValueOperator(_mlp(obs_dim + action_dim, 1, hidden, obs_range, device), in_keys=[obs_key, "action"],
                          out_keys=["state_action_value"])

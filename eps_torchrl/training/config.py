@@ -34,6 +34,10 @@ class CollectConfig:
     num_envs: int = 8  # batched envs stepped together by the collector
     frames_per_batch: int = 200
     init_random_frames: int = 2000  # uniform random actions, and no updates, before this
+    # Probability that a training episode starts anywhere on the free floor (exploring
+    # starts). The progress reward is potential-based, so it gives no lasting pull to the
+    # goal: without this, SAC rarely ever finds the goal (see README). Eval uses the start.
+    exploring_starts: float = 0.5
 
 
 @dataclass
@@ -92,6 +96,10 @@ def validate(cfg: DictConfig) -> Layout:
     _positive("collect.num_envs", cfg.collect.num_envs)
     _positive("collect.frames_per_batch", cfg.collect.frames_per_batch)
     _positive("collect.init_random_frames", cfg.collect.init_random_frames, allow_zero=True)
+    if not 0.0 <= cfg.collect.exploring_starts <= 1.0:
+        raise ConfigError(
+            f"collect.exploring_starts={cfg.collect.exploring_starts} is not allowed; allowed: [0, 1]"
+        )
     if cfg.collect.frames_per_batch % cfg.collect.num_envs:
         raise ConfigError(
             f"collect.frames_per_batch={cfg.collect.frames_per_batch} is not allowed; allowed: a "

@@ -21,11 +21,13 @@ def make_sac_loss(
     alpha_init: float = 1.0,
     target_entropy: float | str = "auto",
     deactivate_vmap: bool = False,
+    obs_range: tuple[float, float] = (-1.0, 1.0),
     device: torch.device | str = "cpu",
 ) -> SACLoss:
     """SACLoss on a TanhNormal actor and twin critics, with learned alpha (target -|A| by default)."""
-    actor = make_sac_actor(obs_dim, action_spec, hidden, device=device)
-    qvalue = make_sac_qvalue(obs_dim, action_spec.shape[-1], hidden, device=device)
+    actor = make_sac_actor(obs_dim, action_spec, hidden, obs_range=obs_range, device=device)
+    qvalue = make_sac_qvalue(obs_dim, action_spec.shape[-1], hidden, obs_range=obs_range,
+                             device=device)
     loss = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2", alpha_init=alpha_init,
                    target_entropy=target_entropy, action_spec=action_spec, delay_qvalue=True,
                    deactivate_vmap=deactivate_vmap)
