@@ -4,7 +4,7 @@ Both run in this process on the same random batches (batch 256, 2x256 ReLU nets,
 critics, learned alpha, one Adam, Polyak targets), with torch threads pinned so the two see
 the same machine. The plain version is the reference CleanRL-style code written out by hand.
 
-    python benchmarks/sac_update.py [--updates 300] [--threads 1] [--compile]
+    python benchmarks/sac_update.py [--updates 300] [--threads 1] [--compile aot_eager inductor]
 """
 
 from __future__ import annotations
@@ -108,7 +108,8 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=30)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds; best of each kept")
-    ap.add_argument("--compile", action="store_true", help="also time the compiled recipe update")
+    ap.add_argument("--compile", nargs="*", default=[], metavar="BACKEND",
+                    help="also time the recipe update compiled with these torch.compile backends")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/sac_update.json"))
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -121,14 +122,14 @@ def main() -> None:
     plain = PlainSAC()
     recipe = SACUpdater(make_sac_loss(OBS, spec))
     candidates = {"plain_pytorch": (plain.update, plain_batches), "torchrl_recipe": (recipe, batches)}
-    compile_seconds = None
-    if args.compile:
-        compiled = SACUpdater(make_sac_loss(OBS, spec), compile=True)
+    compile_seconds = {}
+    for backend in args.compile:
+        compiled = SACUpdater(make_sac_loss(OBS, spec), compile=backend)
         t0 = time.perf_counter()
         for b in batches[:3]:
             compiled(b)
-        compile_seconds = time.perf_counter() - t0
-        candidates["torchrl_recipe_compiled"] = (compiled, batches)
+        compile_seconds[backend] = round(time.perf_counter() - t0, 1)
+        candidates[f"torchrl_recipe_{backend}"] = (compiled, batches)
     best = {k: 0.0 for k in candidates}
     for _ in range(args.rounds):  # alternate so machine noise hits every candidate alike
         for name, (fn, data) in candidates.items():
@@ -136,12 +137,10 @@ def main() -> None:
     result = {
         "threads": args.threads, "batch": BATCH, "hidden": [HID, HID],
         "updates_per_s": {k: round(v, 1) for k, v in best.items()},
-        "ratio_recipe_vs_plain": round(best["torchrl_recipe"] / best["plain_pytorch"], 3),
+        "ratio_vs_plain": {k: round(v / best["plain_pytorch"], 3) for k, v in best.items()
+                           if k != "plain_pytorch"},
+        "compile_seconds": compile_seconds,
     }
-    if args.compile:
-        result["ratio_compiled_vs_plain"] = round(
-            best["torchrl_recipe_compiled"] / best["plain_pytorch"], 3)
-        result["compile_seconds"] = round(compile_seconds, 1)
     print(json.dumps(result, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

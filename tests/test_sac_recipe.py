@@ -9,11 +9,10 @@ from pathlib import Path
 
 import pytest
 import torch
+from helpers import REPO, load_recipe
 from hydra import compose, initialize_config_dir
 
 from eps_torchrl.training.run import load_eval_trajectories
-
-from helpers import REPO, load_recipe
 
 sac = load_recipe("sac")
 TINY = ["frames=400", "collect.frames_per_batch=100", "collect.num_envs=4",
@@ -76,7 +75,7 @@ def test_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
 def test_two_seeded_runs_are_identical_and_seeds_differ(tmp_path: Path) -> None:
     a = sac.train_sac(config(tmp_path / "a", "logger=none", "frames=200"))
     b = sac.train_sac(config(tmp_path / "b", "logger=none", "frames=200"))
-    c = sac.train_sac(config(tmp_path / "c", "logger=none", "frames=200", "seed=1"))
+    sac.train_sac(config(tmp_path / "c", "logger=none", "frames=200", "seed=1"))
     assert a["return_mean"] == b["return_mean"]
     sa, sb, sc = (_actor_state(tmp_path / k) for k in "abc")
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
@@ -105,6 +104,9 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["domain.start=[0,0]"], "start=[0, 0] is in a wall"),
         (["domain=d9"], "Could not find 'domain/d9'"),
         (["no_such_key=1"], "no_such_key"),
+        (["sac.compile=fastest"], "sac.compile='fastest' is not allowed"),
+        (["+no_such_key=1"], "no_such_key is not a config key"),
+        (["+sac.no_such_key=1"], "sac.no_such_key is not a config key"),
         (["frames=abc"], "frames"),
         (["resume=/nonexistent/last.pt"], "checkpoint file does not exist"),
     ],

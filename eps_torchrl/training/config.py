@@ -7,7 +7,7 @@ ranges hydra cannot (one line naming the value and what is allowed).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
 import torch
@@ -51,7 +51,7 @@ class SACConfig:
     batch_size: int = 256
     buffer_size: int = 100_000
     updates_per_frame: float = 1.0
-    compile: bool = False
+    compile: Any = None  # a torch.compile backend for the update: aot_eager | inductor
 
 
 @dataclass
@@ -90,8 +90,23 @@ def _positive(key: str, value: Any, allow_zero: bool = False) -> None:
         raise ConfigError(f"{key}={value!r} is not allowed; allowed: {allowed}")
 
 
-def validate(cfg: DictConfig) -> Layout:
-    """Checks ranges and consistency of a composed config; returns the parsed layout."""
+def _check_known_keys(cfg: DictConfig, schema: type, prefix: str = "") -> None:
+    """Rejects keys the schema lacks (hydra lets ``+key=value`` add them)."""
+    known = {f.name: f for f in fields(schema)}
+    for key in cfg:
+        if key not in known:
+            raise ConfigError(
+                f"{prefix}{key} is not a config key; allowed: {sorted(known)}"
+            )
+        sub = known[key].type
+        sub = globals().get(sub, sub) if isinstance(sub, str) else sub
+        if is_dataclass(sub) and isinstance(cfg[key], DictConfig):
+            _check_known_keys(cfg[key], sub, f"{prefix}{key}.")
+
+
+def validate(cfg: DictConfig, schema: type | None = None) -> Layout:
+    """Checks keys, ranges and consistency of a composed config; returns the parsed layout."""
+    _check_known_keys(cfg, schema or RecipeConfig)
     _positive("frames", cfg.frames)
     _positive("collect.num_envs", cfg.collect.num_envs)
     _positive("collect.frames_per_batch", cfg.collect.frames_per_batch)
@@ -119,6 +134,12 @@ def validate(cfg: DictConfig) -> Layout:
         raise ConfigError(f"sac.tau={cfg.sac.tau} is not allowed; allowed: (0, 1]")
     if not cfg.sac.hidden or any(h <= 0 for h in cfg.sac.hidden):
         raise ConfigError(f"sac.hidden={list(cfg.sac.hidden)} is not allowed; allowed: positive widths")
+    if cfg.sac.compile:
+        if cfg.sac.compile not in torch._dynamo.list_backends(exclude_tags=()):
+            raise ConfigError(
+                f"sac.compile={cfg.sac.compile!r} is not allowed; allowed: null or a torch.compile "
+                f"backend such as {', '.join(['aot_eager', *torch._dynamo.list_backends()])}"
+            )
     for key in ("episodes", "every"):
         _positive(f"eval.{key}", cfg.eval[key])
     _positive("checkpoint_every", cfg.checkpoint_every)

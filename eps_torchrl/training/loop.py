@@ -25,8 +25,8 @@ from tqdm.auto import tqdm
 
 from eps_torchrl.envs.navigation import NavigationEnv
 from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
-from eps_torchrl.training.loggers import wandb_run_id
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from eps_torchrl.training.loggers import wandb_run_id
 from eps_torchrl.training.sac_update import METRIC_NAMES, SACUpdater
 
 
@@ -132,7 +132,7 @@ class OffPolicyTrainer:
         return self.history
 
     def _update(self, n: int) -> dict[str, float]:
-        if len(self.buffer) < self.buffer._batch_size or n <= 0:
+        if len(self.buffer) < self.buffer.batch_size or n <= 0:
             return {}
         total = torch.zeros(len(METRIC_NAMES))
         for _ in range(n):

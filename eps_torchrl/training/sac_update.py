@@ -10,7 +10,7 @@ from torchrl.objectives import SACLoss, SoftUpdate
 
 from eps_torchrl.modules.sac import make_sac_actor, make_sac_qvalue
 
-LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha")
+METRIC_NAMES = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
 
 
 def make_sac_loss(
@@ -40,30 +40,31 @@ class SACUpdater:
 
     One Adam holds the actor, critic and alpha parameters (Adam is per-parameter, so this
     equals three optimisers with the same learning rate, at a third of the Python calls).
-    With ``compile=True`` the loss and backward are compiled with ``torch.compile``; the
-    first calls pay the compile time.
+    ``compile`` names a ``torch.compile`` backend for the loss forward (its backward is
+    compiled with it): ``"aot_eager"`` strips TorchRL's Python overhead and was the fastest
+    on CPU here, ``"inductor"`` is the usual choice on GPU. The first calls pay the compile.
     """
 
     def __init__(self, loss: SACLoss, lr: float = 3e-4, tau: float = 0.005,
-                 compile: bool = False) -> None:
+                 compile: str | None = None) -> None:
         self.loss = loss
         self.optimizer = torch.optim.Adam(loss.parameters(), lr=lr)
         self.target = SoftUpdate(loss, tau=tau)
-        self._step: Callable[[TensorDictBase], torch.Tensor] = self._loss_and_grad
+        self._forward: Callable[[TensorDictBase], tuple[torch.Tensor, torch.Tensor]] = self._losses
         if compile:
-            self._step = torch.compile(self._loss_and_grad, dynamic=False)
+            self._forward = torch.compile(self._losses, backend=compile, dynamic=False)
 
-    def _loss_and_grad(self, batch: TensorDictBase) -> torch.Tensor:
+    def _losses(self, batch: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.loss(batch)
         total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-        total.backward()
-        return torch.stack([out[k].detach() for k in LOSS_KEYS] + [out["alpha"].detach(),
-                                                                   out["entropy"].detach()])
+        metrics = torch.stack([out[k].detach() for k in METRIC_NAMES])
+        return total, metrics
 
-    def __call__(self, batch: TensorDictBase) -> dict[str, float] | torch.Tensor:
-        """One update; returns the stacked detached metrics (actor, qvalue, alpha losses, alpha, entropy)."""
+    def __call__(self, batch: TensorDictBase) -> torch.Tensor:
+        """One update; returns the detached metrics in the order of ``METRIC_NAMES``."""
         self.optimizer.zero_grad(set_to_none=True)
-        metrics = self._step(batch)
+        total, metrics = self._forward(batch)
+        total.backward()
         self.optimizer.step()
         self.target.step()
         return metrics
@@ -75,5 +76,3 @@ class SACUpdater:
         self.loss.load_state_dict(state["loss"])
         self.optimizer.load_state_dict(state["optimizer"])
 
-
-METRIC_NAMES = (*LOSS_KEYS, "alpha", "entropy")

@@ -1,0 +1,71 @@
+"""The SAC update: it learns a known answer, acts through the shared policy, and compiles."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+
+from eps_torchrl.envs import make_navigation
+from eps_torchrl.training import SACUpdater, make_sac_loss
+
+
+def terminal_batch(n: int = 64, reward: float = 3.0) -> TensorDict:
+    g = torch.Generator().manual_seed(0)
+    obs = 1 + 5 * torch.rand(n, 2, generator=g)
+    ones = torch.ones(n, 1, dtype=torch.bool)
+    return TensorDict({
+        "observation": obs, "action": 2 * torch.rand(n, 2, generator=g) - 1,
+        "next": {"observation": obs, "reward": torch.full((n, 1), reward), "done": ones,
+                 "terminated": ones},
+    }, batch_size=[n])
+
+
+def q_values(loss, batch: TensorDict) -> torch.Tensor:
+    with loss.qvalue_network_params[0].to_module(loss.qvalue_network):
+        return loss.qvalue_network(batch.clone())["state_action_value"]
+
+
+def make_updater(**kwargs) -> SACUpdater:
+    torch.manual_seed(0)
+    spec = make_navigation("d1").action_spec_unbatched
+    loss = make_sac_loss(2, spec, hidden=(32, 32), obs_range=(0.0, 7.0))
+    return SACUpdater(loss, lr=1e-3, **kwargs)
+
+
+def test_critic_learns_the_reward_of_terminal_transitions() -> None:
+    updater, batch = make_updater(), terminal_batch(reward=3.0)
+    before = (q_values(updater.loss, batch) - 3.0).abs().mean()
+    for _ in range(300):
+        updater(batch)
+    after = (q_values(updater.loss, batch) - 3.0).abs().mean()
+    assert before > 1.0 and after < 0.2
+
+
+def test_updates_move_the_acting_policy() -> None:
+    updater, batch = make_updater(), terminal_batch()
+    policy = updater.loss.actor_network
+    obs = TensorDict({"observation": batch["observation"]}, batch_size=batch.batch_size)
+    loc0 = policy(obs.clone())["loc"].detach().clone()
+    for _ in range(20):
+        updater(batch)
+    assert not torch.allclose(policy(obs.clone())["loc"], loc0)
+
+
+def test_alpha_is_learned_towards_the_target_entropy() -> None:
+    updater, batch = make_updater(), terminal_batch()
+    alphas = [updater(batch)[3].item() for _ in range(50)]
+    assert alphas[-1] != alphas[0]
+
+
+def test_compiled_update_matches_eager() -> None:
+    eager, compiled = make_updater(), make_updater(compile="aot_eager")
+    batch = terminal_batch()
+    for _ in range(3):
+        torch.manual_seed(1)
+        m_eager = eager(batch)
+        torch.manual_seed(1)
+        m_compiled = compiled(batch)
+    assert torch.allclose(m_eager, m_compiled, atol=1e-5)
+    for (k, a), b in zip(eager.loss.state_dict().items(), compiled.loss.state_dict().values(),
+                         strict=True):
+        assert torch.allclose(a, b, atol=1e-5), k
