@@ -20,11 +20,12 @@ def first_episode_mask(done: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def run_episodes(
-    env: EnvBase, policy: TensorDictModuleBase, max_steps: int, deterministic: bool = True
+    env: EnvBase, policy: TensorDictModuleBase | None, max_steps: int, deterministic: bool = True
 ) -> TensorDictBase:
     """One episode per sub-env of ``env`` (``[B, max_steps]``), with a ``"mask"`` of valid steps.
 
-    The policy acts by its mode when ``deterministic`` (``tanh(loc)`` for TanhNormal).
+    The policy acts by its mode when ``deterministic`` (``tanh(loc)`` for TanhNormal);
+    ``policy=None`` takes uniform random actions.
     Steps after an env's first episode ends are kept in the tensordict but masked out.
     """
     kind = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
