@@ -1,0 +1,187 @@
+"""Synthetic humans: a believed world ``(T_H, R_H)``, her segment score ``S_H`` and her answers.
+
+She scores a segment by its log-likelihood under her expectation (FORMULATION.md),
+``S_H = sum_t gamma_m^(k-1-t) * (R_H(s_t, a_t) + log T_H(s_{t+1} | s_t, a_t))`` with
+``R_H = r_A`` (the realised reward), and prefers the higher score with rationality ``beta``.
+The irrationalities of preference-learning benchmarks are options: mistakes, "equally good"
+below a score gap, skipping when neither segment meets a threshold, myopic discounting.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+from tensordict import TensorDict, TensorDictBase
+
+from eps_torchrl.envs.domains import load_layout
+from eps_torchrl.envs.layout import Layout
+from eps_torchrl.envs.motion import MotionModel, TerrainMotion
+from eps_torchrl.envs.world import NavigationWorld
+from eps_torchrl.humans.belief import BeliefMotion, gaussian_kl
+
+SEGMENT_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"))
+
+
+@dataclass(frozen=True)
+class LabelerSettings:
+    """How she answers. ``beta=inf`` with ``deterministic`` gives a perfectly rational oracle."""
+
+    beta: float = 1.0
+    mistake_rate: float = 0.0  # probability of flipping a strict answer
+    equal_margin: float = 0.0  # |S1 - S2| below this -> "equally good" (0.5)
+    skip_threshold: float | None = None  # max(S1, S2) below this -> skipped
+    myopic_discount: float = 1.0  # weight gamma^(k-1-t): < 1 remembers the end best
+    deterministic: bool = False  # answer by the most likely choice instead of sampling
+
+    def __post_init__(self) -> None:
+        if not self.beta > 0:
+            raise ValueError(f"beta={self.beta} must be > 0")
+        if not 0.0 <= self.mistake_rate <= 1.0:
+            raise ValueError(f"mistake_rate={self.mistake_rate} must be in [0, 1]")
+        if self.equal_margin < 0:
+            raise ValueError(f"equal_margin={self.equal_margin} must be >= 0")
+        if not 0.0 < self.myopic_discount <= 1.0:
+            raise ValueError(f"myopic_discount={self.myopic_discount} must be in (0, 1]")
+
+
+class SyntheticHuman:
+    """A simulated person who answers segment-pair queries from her believed world.
+
+    Args:
+        layout: the domain (gives the agent's true dynamics for the oracle).
+        belief: her believed motion ``T_H`` (the true motion for an unbiased human).
+        settings: how she answers.
+        name: recorded as the annotator of her answers.
+        seed: seed of her own generator (sampled answers and mistakes).
+    """
+
+    def __init__(self, layout: Layout, belief: MotionModel, settings: LabelerSettings | None = None,
+                 name: str = "synthetic", seed: int = 0) -> None:
+        self.layout, self.belief = layout, belief
+        self.settings = settings or LabelerSettings()
+        self.name = name
+        self.world = NavigationWorld(layout)
+        self._rng = torch.Generator().manual_seed(seed)
+
+    # ------------------------------------------------------------------ scores
+    def step_scores(self, segments: TensorDictBase) -> torch.Tensor:
+        """Per-step ``R_H + log T_H(s'|s,a)`` of segments ``[..., k]`` -> ``[..., k]``."""
+        _check_segments(segments)
+        log_t = self.belief.log_prob(segments["observation"], segments["action"],
+                                     segments["next", "observation"])
+        return segments["next", "reward"].squeeze(-1) + log_t
+
+    def segment_scores(self, segments: TensorDictBase) -> torch.Tensor:
+        """``S_H`` of segments ``[..., k]`` -> ``[...]`` (with her myopic weights)."""
+        per_step = self.step_scores(segments)
+        k = per_step.shape[-1]
+        gamma = self.settings.myopic_discount
+        weights = gamma ** torch.arange(k - 1, -1, -1, dtype=per_step.dtype)
+        return (per_step * weights).sum(-1)
+
+    def preference_probability(self, pairs: TensorDictBase) -> torch.Tensor:
+        """``P_H[sigma1 > sigma2]`` for pairs ``[N, 2, k]`` (before mistakes, ties, skips)."""
+        scores = self.segment_scores(pairs)
+        return torch.sigmoid(self.settings.beta * (scores[:, 0] - scores[:, 1]))
+
+    # ------------------------------------------------------------------ answers
+    def label(self, pairs: TensorDictBase) -> TensorDict:
+        """Her answers to pairs ``[N, 2, k]``.
+
+        Returns:
+            ``label`` (``mu(1)``: 1 first preferred, 0 second, 0.5 equally good),
+            ``skipped`` (bool; label is NaN there) and ``score`` ``[N, 2]``.
+        """
+        if pairs.ndim != 3 or pairs.shape[1] != 2:
+            raise ValueError(f"pairs must be shaped [N, 2, k], got {list(pairs.shape)}")
+        s = self.settings
+        scores = self.segment_scores(pairs)
+        p_first = torch.sigmoid(s.beta * (scores[:, 0] - scores[:, 1]))
+        n = p_first.shape[0]
+        if s.deterministic:
+            first = scores[:, 0] > scores[:, 1]
+        else:
+            first = torch.rand(n, generator=self._rng) < p_first
+        mistakes = torch.rand(n, generator=self._rng) < s.mistake_rate
+        first = first ^ mistakes
+        label = first.float()
+        tie = (scores[:, 0] - scores[:, 1]).abs() < s.equal_margin
+        label = torch.where(tie, torch.full_like(label, 0.5), label)
+        skipped = torch.zeros(n, dtype=torch.bool)
+        if s.skip_threshold is not None:
+            skipped = scores.max(1).values < s.skip_threshold
+        label = torch.where(skipped, torch.full_like(label, float("nan")), label)
+        return TensorDict({"label": label, "skipped": skipped, "score": scores}, batch_size=[n])
+
+    # ------------------------------------------------------------------ oracle
+    @torch.no_grad()
+    def oracle_surrogate(self, pos: torch.Tensor, action: torch.Tensor, samples: int = 256,
+                         seed: int = 0) -> torch.Tensor:
+        """Exact-model ``u_H(s, a) = E_{T_A}[R_H] - KL(T_A(.|s,a) || T_H(.|s,a))``.
+
+        The KL is the closed-form Gaussian one of the two motion models; it is approximate
+        where walls hold the agent in place or the pit and goal end the episode, since the
+        real next-state law there is not Gaussian. ``E[R_H]`` is a Monte-Carlo mean over
+        ``samples`` true moves (walls, pit and goal included).
+        """
+        mean_a, std_a = self.world.motion(pos, action)
+        mean_h, std_h = self.belief(pos, action)
+        kl = gaussian_kl(mean_a, std_a, mean_h, std_h)
+        g = torch.Generator(device=pos.device).manual_seed(seed)
+        rep_pos = pos.unsqueeze(0).expand(samples, *pos.shape)
+        rep_act = action.unsqueeze(0).expand(samples, *action.shape)
+        reward = self.world.step(rep_pos, rep_act, g).reward.mean(0)
+        return reward - kl
+
+
+def _check_segments(segments: TensorDictBase) -> None:
+    missing = [k for k in SEGMENT_KEYS if k not in segments.keys(include_nested=True)]
+    if missing:
+        raise KeyError(f"segments lack key(s) {missing}; needed: {list(SEGMENT_KEYS)}")
+
+
+# ---------------------------------------------------------------------- factories
+def human_dir() -> Path:
+    from importlib import resources
+
+    return Path(str(resources.files("eps_torchrl.configs") / "human"))
+
+
+def make_belief(layout: Layout, spec: Mapping[str, Any] | None) -> MotionModel:
+    """Her belief from a config mapping; ``None`` or empty -> the agent's true motion."""
+    if not spec:
+        return TerrainMotion(layout)
+    fear = dict(spec.get("pit_fear") or {})
+    return BeliefMotion(layout, terrain=spec.get("terrain"),
+                        pit_fear_amplitude=float(fear.get("amplitude", 0.0)),
+                        pit_fear_length=float(fear.get("length", 1.0)))
+
+
+def make_human(domain: str | Layout, human: str = "default", seed: int = 0,
+               **labeler: Any) -> SyntheticHuman:
+    """The shipped human of a domain (``configs/human/<domain>.yaml``) or ``"unbiased"``.
+
+    Keyword arguments override her labeler settings, e.g. ``beta=2.0, mistake_rate=0.1``.
+    """
+    layout = load_layout(domain)
+    if human == "unbiased":
+        cfg: dict[str, Any] = {"belief": None, "labeler": {}}
+    elif human == "default":
+        path = human_dir() / f"{layout.name}.yaml"
+        if not path.is_file():
+            raise ValueError(f"no default human for domain {layout.name!r}; write {path}")
+        cfg = yaml.safe_load(path.read_text())
+    else:
+        raise ValueError(f"human={human!r} is not allowed; allowed: 'default', 'unbiased'")
+    allowed = {f.name for f in fields(LabelerSettings)}
+    settings = {**(cfg.get("labeler") or {}), **labeler}
+    unknown = sorted(set(settings) - allowed)
+    if unknown:
+        raise ValueError(f"unknown labeler setting(s) {unknown}; allowed: {sorted(allowed)}")
+    return SyntheticHuman(layout, make_belief(layout, cfg.get("belief")), LabelerSettings(**settings),
+                          name=f"{layout.name}-{human}", seed=seed)

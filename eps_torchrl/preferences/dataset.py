@@ -1,0 +1,182 @@
+"""The preference dataset: segment pairs, labels and who answered when, saved safely.
+
+The file is a versioned ``.npz`` read with ``allow_pickle=False`` (no pickle, so a dataset
+from elsewhere cannot run code), written to a temporary file and renamed into place, so a
+write killed half-way leaves the previous file whole.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+FORMAT = "eps_torchrl.preferences"
+FORMAT_VERSION = 1
+PAIR_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"))
+
+
+class PreferenceDataError(ValueError):
+    """Bad pairs, labels or dataset file; the message names what and what is allowed."""
+
+
+def _key_name(key: str | tuple[str, ...]) -> str:
+    return ".".join(key) if isinstance(key, tuple) else key
+
+
+class PreferenceDataset:
+    """Labelled segment pairs ``[N, 2, k]`` that grow by appends and round-trip exactly.
+
+    Labels are ``mu(1)``, the weight on the first segment: 1, 0 or 0.5 (equally good), or
+    NaN where the answer was "can't tell" (``skipped``); skipped answers are kept, so a
+    labelling session's record is complete, and :meth:`trainable` leaves them out.
+    """
+
+    def __init__(self, segment_length: int | None = None) -> None:
+        self.segment_length = segment_length
+        self.pairs: TensorDict | None = None
+        self.labels = torch.empty(0)
+        self.skipped = torch.empty(0, dtype=torch.bool)
+        self.annotator_ids = torch.empty(0, dtype=torch.int64)
+        self.times = torch.empty(0, dtype=torch.float64)
+        self.annotators: list[str] = []
+
+    def __len__(self) -> int:
+        return int(self.labels.numel())
+
+    # ------------------------------------------------------------------ growing
+    def append(self, pairs: TensorDictBase, labels: torch.Tensor, annotator: str,
+               skipped: torch.Tensor | None = None, when: float | None = None) -> None:
+        """Adds answered pairs ``[n, 2, k]`` with labels ``[n]`` from one annotator."""
+        if pairs.ndim != 3 or pairs.shape[1] != 2:
+            raise PreferenceDataError(f"pairs must be shaped [n, 2, k], got {list(pairs.shape)}")
+        missing = [_key_name(k) for k in PAIR_KEYS if k not in pairs.keys(include_nested=True)]
+        if missing:
+            raise PreferenceDataError(f"pairs lack key(s) {missing}; needed: "
+                                      f"{[_key_name(k) for k in PAIR_KEYS]}")
+        n, k = pairs.shape[0], pairs.shape[2]
+        if self.segment_length is not None and k != self.segment_length:
+            raise PreferenceDataError(
+                f"segments of length {k} cannot join a dataset of length {self.segment_length}")
+        labels = torch.as_tensor(labels, dtype=torch.float32).reshape(-1)
+        if labels.numel() != n:
+            raise PreferenceDataError(f"{labels.numel()} labels for {n} pairs")
+        skipped = (torch.isnan(labels) if skipped is None
+                   else torch.as_tensor(skipped, dtype=torch.bool).reshape(-1))
+        answered = labels[~skipped]
+        bad = answered[(answered < 0) | (answered > 1) | torch.isnan(answered)]
+        if bad.numel():
+            raise PreferenceDataError(
+                f"label {bad[0].item()} is not allowed; allowed: values in [0, 1] (or NaN when skipped)")
+        if not annotator or not isinstance(annotator, str):
+            raise PreferenceDataError(f"annotator={annotator!r} must be a non-empty string")
+        new = pairs.select(*PAIR_KEYS).detach().cpu().to(torch.float32)
+        if annotator not in self.annotators:
+            self.annotators.append(annotator)
+        self.pairs = new if self.pairs is None else torch.cat([self.pairs, new], 0)
+        self.segment_length = k
+        self.labels = torch.cat([self.labels, torch.where(skipped, torch.nan, labels)])
+        self.skipped = torch.cat([self.skipped, skipped])
+        self.annotator_ids = torch.cat([self.annotator_ids, torch.full(
+            (n,), self.annotators.index(annotator), dtype=torch.int64)])
+        self.times = torch.cat([self.times, torch.full(
+            (n,), time.time() if when is None else float(when), dtype=torch.float64)])
+
+    def trainable(self) -> tuple[TensorDict, torch.Tensor]:
+        """The pairs and labels that were answered (skipped ones left out)."""
+        if self.pairs is None:
+            raise PreferenceDataError("the dataset is empty")
+        keep = ~self.skipped
+        return self.pairs[keep], self.labels[keep]
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | Path) -> Path:
+        """Writes the whole dataset atomically (temporary file, fsync, rename)."""
+        if self.pairs is None:
+            raise PreferenceDataError("refusing to save an empty dataset")
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {"format": FORMAT, "format_version": FORMAT_VERSION,
+                "segment_length": self.segment_length, "annotators": self.annotators,
+                "keys": [_key_name(k) for k in PAIR_KEYS]}
+        arrays = {f"pairs/{_key_name(k)}": self.pairs.get(k).numpy() for k in PAIR_KEYS}
+        arrays.update(labels=self.labels.numpy(), skipped=self.skipped.numpy(),
+                      annotator_ids=self.annotator_ids.numpy(), times=self.times.numpy(),
+                      meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, **arrays)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> PreferenceDataset:
+        """Reads a file written by :meth:`save`; refuses newer formats and corrupt files."""
+        path = Path(path)
+        if not path.is_file():
+            raise PreferenceDataError(f"preference dataset {str(path)!r} does not exist")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+            meta = json.loads(arrays.pop("meta").tobytes().decode())
+        except Exception as err:  # noqa: BLE001 - any failure to parse means a bad file
+            raise PreferenceDataError(
+                f"preference dataset {str(path)!r} is corrupt or not a dataset ({err})") from err
+        if meta.get("format") != FORMAT:
+            raise PreferenceDataError(f"{str(path)!r} is not an eps_torchrl preference dataset")
+        if meta["format_version"] > FORMAT_VERSION:
+            raise PreferenceDataError(
+                f"{str(path)!r} has format version {meta['format_version']}, newer than this "
+                f"library's {FORMAT_VERSION}; upgrade eps_torchrl")
+        out = cls(meta["segment_length"])
+        pairs = {}
+        for name in meta["keys"]:
+            key = tuple(name.split(".")) if "." in name else name
+            pairs[key] = torch.from_numpy(arrays[f"pairs/{name}"])
+        n = arrays["labels"].shape[0]
+        td = TensorDict({}, batch_size=[n, 2, meta["segment_length"]])
+        for key, value in pairs.items():
+            td.set(key, value)
+        out.pairs = td
+        out.labels = torch.from_numpy(arrays["labels"])
+        out.skipped = torch.from_numpy(arrays["skipped"])
+        out.annotator_ids = torch.from_numpy(arrays["annotator_ids"])
+        out.times = torch.from_numpy(arrays["times"])
+        out.annotators = list(meta["annotators"])
+        return out
+
+    def annotator_of(self, index: int) -> str:
+        return self.annotators[int(self.annotator_ids[index])]
+
+    def equals(self, other: PreferenceDataset) -> bool:
+        """Exact equality of every stored value (NaN labels compare equal)."""
+        if len(self) != len(other) or self.annotators != other.annotators:
+            return False
+        same_labels = torch.equal(torch.nan_to_num(self.labels, nan=math.pi),
+                                  torch.nan_to_num(other.labels, nan=math.pi))
+        return (same_labels and torch.equal(self.skipped, other.skipped)
+                and torch.equal(self.annotator_ids, other.annotator_ids)
+                and torch.equal(self.times, other.times)
+                and all(torch.equal(self.pairs.get(k), other.pairs.get(k)) for k in PAIR_KEYS))
+
+
+def stack_pairs(first: TensorDictBase, second: TensorDictBase, keys: Sequence = PAIR_KEYS) -> TensorDict:
+    """Pairs ``[n, 2, k]`` from two segment batches ``[n, k]`` of equal length."""
+    if first.shape != second.shape:
+        raise PreferenceDataError(
+            f"segments of a pair must have equal shapes, got {list(first.shape)} and {list(second.shape)}")
+    return torch.stack([first.select(*keys), second.select(*keys)], 1)

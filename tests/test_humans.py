@@ -1,0 +1,131 @@
+"""Synthetic humans: her belief, the exact oracle u_H, her scores and her irrationalities."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from eps_torchrl.envs import load_layout, make_navigation
+from eps_torchrl.humans import BeliefMotion, LabelerSettings, gaussian_kl, make_human
+
+
+def pairs_from_rollout(n_pairs: int = 32, k: int = 10, seed: int = 0) -> TensorDict:
+    env = make_navigation("d1", batch_size=2 * n_pairs, seed=seed)
+    return env.rollout(k, break_when_any_done=False).reshape(n_pairs, 2, k)
+
+
+def test_gaussian_kl_matches_torch_and_design_example() -> None:
+    mp, sp = torch.randn(5, 2), torch.rand(5, 2) + 0.1
+    mq, sq = torch.randn(5, 2), torch.rand(5, 2) + 0.1
+    ref = torch.distributions.kl_divergence(torch.distributions.Normal(mp, sp),
+                                            torch.distributions.Normal(mq, sq)).sum(-1)
+    assert torch.allclose(gaussian_kl(mp, sp, mq, sq), ref, atol=1e-5)
+    # DESIGN.md: her spread 0.55 against the agent's 0.05 costs about 3.8 a step.
+    z = torch.zeros(1, 2)
+    kl = gaussian_kl(z, torch.full((1, 2), 0.05), z, torch.full((1, 2), 0.55))
+    assert kl.item() == pytest.approx(3.8, abs=0.01)
+
+
+def test_d1_belief_fears_the_pit_and_d3_belief_slips_on_ice() -> None:
+    d1 = make_human("d1").belief
+    act = torch.tensor([[1.0, 0.0]] * 2)
+    _, std = d1(torch.tensor([[3.5, 3.9], [3.5, 1.5]]), act)  # 0.1 and 2.5 below the pit
+    assert std[0, 0].item() == pytest.approx(0.05 + 0.5 * math.exp(-0.1), abs=1e-5)
+    assert std[1, 0].item() == pytest.approx(0.05 + 0.5 * math.exp(-2.5), abs=1e-5)
+    d3 = make_human("d3").belief
+    ice, sand = torch.tensor([[2.5, 4.5]]), torch.tensor([[1.5, 2.5]])
+    _, std_ice = d3(ice, act[:1])
+    assert std_ice[0, 0].item() > 0.6
+    mean_sand, std_sand = d3(sand, torch.tensor([[1.0, -0.5]]))  # south, full speed
+    assert torch.allclose(mean_sand - sand, torch.tensor([[0.0, -0.5]]), atol=1e-6)  # sand easy
+
+
+def test_unbiased_human_has_the_true_motion_and_u_equals_expected_reward() -> None:
+    h = make_human("d2", "unbiased")
+    pos = 1 + 5 * torch.rand(64, 2)
+    act = 2 * torch.rand(64, 2) - 1
+    ma, sa = h.world.motion(pos, act)
+    mh, sh = h.belief(pos, act)
+    assert torch.equal(ma, mh) and torch.equal(sa, sh)
+    u = h.oracle_surrogate(pos, act, samples=64, seed=3)
+    reward = h.world.step(pos.expand(64, 64, 2), act.expand(64, 64, 2),
+                          torch.Generator().manual_seed(3)).reward.mean(0)
+    assert torch.allclose(u, reward, atol=1e-5)
+
+
+def test_oracle_penalises_moving_near_the_pit_in_d1() -> None:
+    h = make_human("d1")
+    east = torch.tensor([[1.0, 0.0]] * 2)
+    near, far = torch.tensor([[3.0, 3.8]]), torch.tensor([[3.0, 1.5]])
+    u = h.oracle_surrogate(torch.cat([near, far]), east)
+    assert u[0] < u[1] - 1.0
+
+
+def test_scores_are_reward_plus_belief_log_likelihood() -> None:
+    h = make_human("d1")
+    pairs = pairs_from_rollout()
+    log_t = h.belief.log_prob(pairs["observation"], pairs["action"], pairs["next", "observation"])
+    expected = (pairs["next", "reward"].squeeze(-1) + log_t).sum(-1)
+    assert torch.allclose(h.segment_scores(pairs), expected, atol=1e-4)
+
+
+def test_deterministic_human_prefers_the_higher_score() -> None:
+    h = make_human("d1", deterministic=True)
+    pairs = pairs_from_rollout()
+    answers = h.label(pairs)
+    assert torch.equal(answers["label"] == 1, answers["score"][:, 0] > answers["score"][:, 1])
+
+
+def test_stochastic_answers_follow_beta() -> None:
+    h = make_human("d1", beta=0.05, seed=1)
+    pairs = pairs_from_rollout(n_pairs=256)
+    p = h.preference_probability(pairs)
+    rates = torch.stack([h.label(pairs)["label"] for _ in range(400)]).mean(0)
+    assert (rates - p).abs().mean() < 0.035  # binomial noise alone gives about 0.02
+    assert 0.1 < p.mean() < 0.9  # beta this small leaves real uncertainty to test
+
+
+def test_mistakes_ties_skips_and_myopia() -> None:
+    pairs = pairs_from_rollout(n_pairs=200)
+    clean = make_human("d1", deterministic=True).label(pairs)["label"]
+    flipped = make_human("d1", deterministic=True, mistake_rate=1.0).label(pairs)["label"]
+    assert torch.equal(flipped, 1 - clean)
+    some = make_human("d1", deterministic=True, mistake_rate=0.25, seed=2).label(pairs)["label"]
+    assert 0.15 < (some != clean).float().mean() < 0.35
+    ties = make_human("d1", deterministic=True, equal_margin=1e9).label(pairs)["label"]
+    assert (ties == 0.5).all()
+    skips = make_human("d1", deterministic=True, skip_threshold=1e9).label(pairs)
+    assert skips["skipped"].all() and torch.isnan(skips["label"]).all()
+    myopic = make_human("d1", myopic_discount=0.5)
+    per_step = myopic.step_scores(pairs)
+    weights = 0.5 ** torch.arange(9, -1, -1, dtype=per_step.dtype)
+    assert torch.allclose(myopic.segment_scores(pairs), (per_step * weights).sum(-1), atol=1e-4)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"beta": 0.0}, "beta=0.0 must be > 0"),
+        ({"mistake_rate": 1.5}, "mistake_rate=1.5 must be in [0, 1]"),
+        ({"myopic_discount": 0.0}, "myopic_discount=0.0 must be in (0, 1]"),
+        ({"equal_margin": -1.0}, "equal_margin=-1.0 must be >= 0"),
+    ],
+)
+def test_bad_labeler_settings(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError) as err:
+        LabelerSettings(**kwargs)
+    assert message in str(err.value)
+
+
+def test_bad_human_arguments() -> None:
+    with pytest.raises(ValueError, match="human='expert' is not allowed"):
+        make_human("d1", "expert")
+    with pytest.raises(ValueError, match=r"unknown labeler setting\(s\) \['temperature'\]"):
+        make_human("d1", temperature=1.0)
+    with pytest.raises(ValueError, match=r"belief terrain \['lava'\] not in layout"):
+        BeliefMotion(load_layout("d3"), terrain={"lava": {"noise": 1.0}})
+    with pytest.raises(KeyError, match="segments lack key"):
+        make_human("d1").segment_scores(pairs_from_rollout().exclude("action"))
