@@ -1,0 +1,99 @@
+"""The two learners of Algorithm 1 as TensorDictModules: ``T^_A`` and the surrogate ``u^_H``.
+
+Both are Gaussian (appendix: mean and log-std from 2x256 ReLU nets), so ``log T^_A`` is a
+closed-form log-density and ``u^_H`` carries the spread of the per-step residual
+``R_H + log T_H - log T_A`` around its mean (FORMULATION.md). Ensembles are a stacked
+member dimension, the last batch dimension of their outputs (``[..., E]``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from eps_torchrl.modules.ensemble import EnsembleMLP
+
+OBS, ACT, NEXT_OBS = "observation", "action", ("next", "observation")
+LOG_STD_MIN, LOG_STD_MAX = -6.0, 2.0
+
+
+class _GaussianHead(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, out_dim: int, hidden: Sequence[int], members: int,
+                 obs_range: tuple[float, float]) -> None:
+        super().__init__()
+        self.out_dim = out_dim
+        self.net = EnsembleMLP(obs_dim + act_dim, 2 * out_dim, hidden, members, obs_dim, obs_range)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        raw_mean, raw_log_std = self.net(obs, action).split(self.out_dim, -1)
+        # Soft clamp keeps the log-std's gradient alive at the bounds.
+        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(raw_log_std) + 1)
+        return raw_mean, log_std
+
+
+class _DynamicsNet(_GaussianHead):
+    def __init__(self, obs_dim, act_dim, hidden, members, obs_range):
+        super().__init__(obs_dim, act_dim, obs_dim, hidden, members, obs_range)
+        self.obs_range = obs_range
+
+    def forward(self, obs, action):
+        delta, log_std = super().forward(obs, action)
+        mean = (obs.unsqueeze(-2) + delta).clamp(*self.obs_range)  # rescaled to the domain
+        return mean, log_std
+
+
+class GaussianDynamics(TensorDictModule):
+    """``T^_A(s' | s, a) = N(mean, diag(exp(log_std)^2))`` with the mean inside the domain.
+
+    Writes ``("dynamics", "loc")`` and ``("dynamics", "log_std")``, each ``[..., E, obs_dim]``.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256),
+                 members: int = 1, obs_range: tuple[float, float] = (0.0, 7.0)) -> None:
+        super().__init__(_DynamicsNet(obs_dim, act_dim, hidden, members, obs_range),
+                         in_keys=[OBS, ACT], out_keys=[("dynamics", "loc"), ("dynamics", "log_std")])
+
+    def log_prob(self, td: TensorDictBase) -> torch.Tensor:
+        """``log T^_A(s'|s,a)`` ``[..., E]`` of the transitions in ``td``."""
+        mean, log_std = self.module(td[OBS], td[ACT])
+        z = (td[NEXT_OBS].unsqueeze(-2) - mean) / log_std.exp()
+        return (-0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+    def nll(self, td: TensorDictBase) -> torch.Tensor:
+        """Mean negative log-likelihood over members and transitions (the fitting loss)."""
+        return -self.log_prob(td).mean()
+
+
+class _RewardNet(_GaussianHead):
+    def __init__(self, obs_dim, act_dim, hidden, members, obs_range, clip):
+        super().__init__(obs_dim, act_dim, 1, hidden, members, obs_range)
+        self.clip = clip
+
+    def forward(self, obs, action):
+        raw, log_std = super().forward(obs, action)
+        mean = self.clip * torch.tanh(raw / self.clip)  # smooth clip to [-clip, clip]
+        return mean.squeeze(-1), log_std.squeeze(-1)
+
+
+class SurrogateReward(TensorDictModule):
+    """``u^_H(s, a) ~ N(mean, exp(log_std)^2)`` with the mean smoothly clipped to ``[-clip, clip]``.
+
+    Writes ``("surrogate", "loc")`` and ``("surrogate", "log_std")``, each ``[..., E]``.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256),
+                 members: int = 1, obs_range: tuple[float, float] = (0.0, 7.0),
+                 clip: float = 200.0) -> None:
+        if clip <= 0:
+            raise ValueError(f"clip={clip} must be > 0")
+        super().__init__(_RewardNet(obs_dim, act_dim, hidden, members, obs_range, clip),
+                         in_keys=[OBS, ACT], out_keys=[("surrogate", "loc"), ("surrogate", "log_std")])
+
+    def predict(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-member ``(mean, log_std)`` ``[..., E]``."""
+        return self.module(obs, action)

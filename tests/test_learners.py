@@ -1,0 +1,100 @@
+"""The learners (T^_A, u^_H, stacked ensembles) and the two preference models with their loss."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from eps_torchrl.envs import make_navigation
+from eps_torchrl.modules.ensemble import EnsembleMLP
+from eps_torchrl.modules.learners import GaussianDynamics, SurrogateReward
+from eps_torchrl.preferences.models import (
+    bradley_terry_logits,
+    expectation_logits,
+    preference_accuracy,
+    preference_loss,
+)
+from eps_torchrl.training.fit import fit_dynamics
+
+
+def rollout(seed: int, batch: int = 256, steps: int = 40):
+    env = make_navigation("d1", batch_size=batch, seed=seed, exploring_starts=1.0)
+    return env.rollout(steps, break_when_any_done=False)
+
+
+def test_ensemble_members_are_independent() -> None:
+    net = EnsembleMLP(4, 1, (16, 16), members=3, obs_dim=2, obs_range=(0.0, 7.0))
+    x = torch.rand(10, 2) * 7, torch.rand(10, 2)
+    out = net(*x)
+    assert out.shape == (10, 3, 1)
+    assert not torch.allclose(out[:, 0], out[:, 1])
+    out[:, 0].sum().backward()
+    w = net.layers[0].weight.grad
+    assert w[0].abs().sum() > 0 and w[1:].abs().sum() == 0
+
+
+def test_learner_outputs_and_clipping() -> None:
+    td = rollout(0, batch=8, steps=5)
+    dyn = GaussianDynamics(2, 2, hidden=(32, 32), members=2)
+    out = dyn(td.clone())
+    assert out["dynamics", "loc"].shape == (8, 5, 2, 2)
+    assert ((out["dynamics", "loc"] >= 0) & (out["dynamics", "loc"] <= 7)).all()
+    assert dyn.log_prob(td).shape == (8, 5, 2)
+    reward = SurrogateReward(2, 2, hidden=(32, 32), members=3, clip=0.5)
+    mean, log_std = reward.predict(td["observation"] * 100, td["action"])
+    assert mean.shape == (8, 5, 3) and mean.abs().max() <= 0.5
+    with pytest.raises(ValueError, match="clip=0 must be > 0"):
+        SurrogateReward(2, 2, clip=0)
+
+
+def test_gaussian_dynamics_nll_within_5_percent_of_the_true_dynamics() -> None:
+    torch.manual_seed(0)
+    model = GaussianDynamics(2, 2)
+    fit_dynamics(model, rollout(0, steps=80), steps=3000, batch_size=256, lr=1e-3)
+    test = rollout(1, steps=20).reshape(-1)
+    free = ~(test["next", "observation"] == test["observation"]).all(-1)  # walls: not Gaussian
+    world = make_navigation("d1").world
+    true_nll = -world.motion.log_prob(test["observation"], test["action"],
+                                      test["next", "observation"])[free].mean()
+    with torch.no_grad():
+        learned = model.nll(test[free])
+    assert (learned - true_nll).abs() <= 0.05 * true_nll.abs(), (learned.item(), true_nll.item())
+
+
+def test_bradley_terry_logits_are_return_differences() -> None:
+    reward = torch.tensor([[[1.0, 2.0], [0.5, 0.5]], [[0.0, 0.0], [1.0, 1.0]]])  # [N=2, 2, k=2]
+    assert torch.allclose(bradley_terry_logits(reward), torch.tensor([2.0, -2.0]))
+
+
+def test_expectation_logits_add_log_t_and_shrink_with_spread() -> None:
+    u = torch.tensor([[[1.0, 1.0], [0.0, 0.0]]])
+    log_t = torch.tensor([[[0.0, 0.0], [0.5, 0.5]]])
+    tiny = torch.full_like(u, -20.0)
+    assert torch.allclose(expectation_logits(u, tiny, log_t), torch.tensor([1.0]), atol=1e-6)
+    wide = torch.zeros_like(u)  # unit variance for each of the 4 steps
+    assert torch.allclose(expectation_logits(u, wide, log_t),
+                          torch.tensor([1.0 / math.sqrt(1 + math.pi / 8 * 4)]))
+
+
+def test_loss_is_the_appendix_cross_entropy() -> None:
+    logits = torch.tensor([2.0, -1.0, 0.3])
+    mu = torch.tensor([1.0, 0.0, 0.5])
+    expected = -(mu * F.logsigmoid(logits) + (1 - mu) * F.logsigmoid(-logits)).mean()
+    assert torch.allclose(preference_loss(logits, mu), expected)
+    noisy = preference_loss(torch.tensor([-50.0]), torch.tensor([1.0]), label_noise=0.2)
+    assert noisy.item() == pytest.approx(-math.log(0.1), rel=1e-4)  # bounded, not 50
+    members = logits.unsqueeze(-1).expand(3, 4)
+    assert torch.allclose(preference_loss(members, mu), expected)
+    with pytest.raises(ValueError, match=r"label_noise=1.0 must be in \[0, 1\)"):
+        preference_loss(logits, mu, label_noise=1.0)
+    with pytest.raises(ValueError, match="do not match"):
+        preference_loss(logits, mu[:2])
+
+
+def test_accuracy_counts_strict_labels_with_the_ensemble_mean() -> None:
+    logits = torch.tensor([[1.0, 3.0], [-1.0, -0.5], [2.0, -4.0], [5.0, 5.0]])
+    labels = torch.tensor([1.0, 1.0, 0.0, 0.5])
+    assert preference_accuracy(logits, labels) == pytest.approx(2 / 3)
