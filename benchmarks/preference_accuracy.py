@@ -1,0 +1,78 @@
+"""Held-out preference accuracy of the expectation (EPS) and Bradley-Terry models on a domain.
+
+Segments are random-action slices from exploring-start rollouts; the domain's default
+synthetic human labels ``--queries`` training pairs and 1,000 held-out pairs; ``T^_A`` is
+fitted first, then each reward model on the same labels. Prints and writes JSON.
+
+    python benchmarks/preference_accuracy.py [--domain d1] [--queries 500] [--epochs 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from eps_torchrl.envs import make_navigation
+from eps_torchrl.humans import make_human
+from eps_torchrl.modules import GaussianDynamics, SurrogateReward
+from eps_torchrl.preferences.models import preference_accuracy
+from eps_torchrl.training.fit import (
+    bradley_terry_pair_logits,
+    expectation_pair_logits,
+    fit_dynamics,
+    fit_reward,
+)
+
+
+def random_pairs(domain: str, n: int, k: int, seed: int):
+    env = make_navigation(domain, batch_size=2 * n, seed=seed, exploring_starts=1.0)
+    return env.rollout(k, break_when_any_done=False).reshape(n, 2, k)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--domain", default="d1")
+    ap.add_argument("--queries", type=int, default=500)
+    ap.add_argument("--segment", type=int, default=10)
+    ap.add_argument("--epochs", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/preference_accuracy.json"))
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    human = make_human(args.domain, seed=args.seed)
+    train = random_pairs(args.domain, args.queries, args.segment, args.seed)
+    test = random_pairs(args.domain, 1000, args.segment, args.seed + 1)
+    y_train, y_test = human.label(train)["label"], human.label(test)["label"]
+    p = human.preference_probability(test)
+    dynamics = GaussianDynamics(2, 2, obs_range=(0.0, float(human.layout.size)))
+    transitions = make_navigation(args.domain, batch_size=256, seed=args.seed + 2,
+                                  exploring_starts=1.0).rollout(80, break_when_any_done=False)
+    t0 = time.perf_counter()
+    fit_dynamics(dynamics, transitions, steps=3000)
+    result = {"domain": args.domain, "queries": args.queries, "segment": args.segment,
+              "epochs": args.epochs, "dynamics_fit_s": round(time.perf_counter() - t0, 1),
+              "human_self_consistency": round(torch.maximum(p, 1 - p).mean().item(), 4)}
+    for name in ("expectation", "bradley_terry"):
+        reward = SurrogateReward(2, 2, obs_range=(0.0, float(human.layout.size)))
+        if name == "expectation":
+            logits = lambda pairs, r=reward: expectation_pair_logits(r, dynamics, pairs)
+        else:
+            logits = lambda pairs, r=reward: bradley_terry_pair_logits(r, pairs)
+        t0 = time.perf_counter()
+        fit_reward(reward, logits, train, y_train, epochs=args.epochs, lr=1e-3, seed=args.seed)
+        with torch.no_grad():
+            acc = preference_accuracy(logits(test), y_test)
+        result[name] = {"heldout_accuracy": round(acc, 4),
+                        "fit_s": round(time.perf_counter() - t0, 1)}
+    print(json.dumps(result, indent=2))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
