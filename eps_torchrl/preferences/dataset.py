@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+
+from eps_torchrl.utils.atomic import atomic_write
 
 FORMAT = "eps_torchrl.preferences"
 FORMAT_VERSION = 1
@@ -102,8 +102,6 @@ class PreferenceDataset:
         """Writes the whole dataset atomically (temporary file, fsync, rename)."""
         if self.pairs is None:
             raise PreferenceDataError("refusing to save an empty dataset")
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION,
                 "segment_length": self.segment_length, "annotators": self.annotators,
                 "keys": [_key_name(k) for k in PAIR_KEYS]}
@@ -111,17 +109,8 @@ class PreferenceDataset:
         arrays.update(labels=self.labels.numpy(), skipped=self.skipped.numpy(),
                       annotator_ids=self.annotator_ids.numpy(), times=self.times.numpy(),
                       meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        # np.savez looked up at call time (tests interrupt it to check atomicity).
+        return atomic_write(path, lambda f: np.savez(f, **arrays))
 
     @classmethod
     def load(cls, path: str | Path) -> PreferenceDataset:

@@ -7,7 +7,6 @@ A run directory holds ``eval.json``, ``paths.png``, ``eval_trajectories.pt``,
 from __future__ import annotations
 
 import json
-import os
 import random
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ from eps_torchrl.training.checkpoint import load_checkpoint
 from eps_torchrl.training.config import validate
 from eps_torchrl.training.loggers import make_logger
 from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
+from eps_torchrl.utils.atomic import atomic_write
 
 
 @dataclass
@@ -95,12 +95,6 @@ def loop_settings(cfg: DictConfig) -> LoopSettings:
     )
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def finish_run(
     trainer: OffPolicyTrainer, setup: RunSetup, cfg: DictConfig, extra: dict[str, Any] | None = None
 ) -> dict[str, Any]:
@@ -112,7 +106,8 @@ def finish_run(
         "wall_seconds": round(trainer.wall_seconds, 2), **metrics, **(extra or {}),
     }
     run_dir = setup.run_dir
-    _atomic_write_text(run_dir / "eval.json", json.dumps(result, indent=2) + "\n")
+    text = (json.dumps(result, indent=2) + "\n").encode()
+    atomic_write(run_dir / "eval.json", lambda f: f.write(text))
     save_eval_trajectories(episodes, run_dir / "eval_trajectories.pt")
     title = (f"{cfg.method.upper()} on {setup.layout.name.upper()}: success "
              f"{metrics['success_rate']:.0%}, return {metrics['return_mean']:.1f}")
@@ -129,9 +124,8 @@ def finish_run(
 
 def save_eval_trajectories(episodes: TensorDictBase, path: Path) -> None:
     """Saves the evaluation episodes as a TensorDict (load with :func:`load_eval_trajectories`)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(episodes.detach().cpu(), tmp)
-    os.replace(tmp, path)
+    episodes = episodes.detach().cpu()
+    atomic_write(path, lambda f: torch.save(episodes, f))
 
 
 def load_eval_trajectories(path: str | Path) -> TensorDictBase:
