@@ -2,9 +2,14 @@
 
 from eps_torchrl.modules.ensemble import EnsembleMLP, StackedLinear
 from eps_torchrl.modules.learners import GaussianDynamics, SurrogateReward
+from eps_torchrl.modules.policy_shaping import (
+    PolicyShaping,
+    product_of_categoricals,
+    product_of_gaussians,
+)
 from eps_torchrl.modules.sac import make_sac_actor, make_sac_qvalue
 
 __all__ = [
-    "EnsembleMLP", "GaussianDynamics", "StackedLinear", "SurrogateReward", "make_sac_actor",
-    "make_sac_qvalue",
+    "EnsembleMLP", "GaussianDynamics", "PolicyShaping", "StackedLinear", "SurrogateReward",
+    "make_sac_actor", "make_sac_qvalue", "product_of_categoricals", "product_of_gaussians",
 ]

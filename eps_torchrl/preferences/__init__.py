@@ -1,9 +1,20 @@
-"""Preference data: the persistent dataset of labelled segment pairs."""
+"""Preference data: queries from the replay buffer, selectors, the persistent dataset, the models."""
 
 from eps_torchrl.preferences.dataset import (
     PreferenceDataError,
     PreferenceDataset,
     stack_pairs,
 )
+from eps_torchrl.preferences.queries import (
+    DisagreementSelector,
+    EntropySelector,
+    QuerySelector,
+    UniformSelector,
+    sample_pairs,
+    segment_buffer,
+)
 
-__all__ = ["PreferenceDataError", "PreferenceDataset", "stack_pairs"]
+__all__ = [
+    "DisagreementSelector", "EntropySelector", "PreferenceDataError", "PreferenceDataset",
+    "QuerySelector", "UniformSelector", "sample_pairs", "segment_buffer", "stack_pairs",
+]

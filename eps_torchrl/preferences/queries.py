@@ -1,0 +1,74 @@
+"""Queries: segment pairs sliced from the replay buffer, and the selectors that pick which to ask.
+
+One interface, small implementations: a selector gets candidate pairs ``[M, 2, k]`` and
+returns the indices of the ``m`` to send to the labeler.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
+from torchrl.data.replay_buffers import SliceSampler
+
+TRAJ_KEY = ("collector", "traj_ids")
+
+
+def segment_buffer(buffer: ReplayBuffer, segment_length: int) -> TensorDictReplayBuffer:
+    """A view of ``buffer``'s storage that samples contiguous segments inside one trajectory."""
+    if segment_length < 1:
+        raise ValueError(f"segment_length={segment_length} must be >= 1")
+    sampler = SliceSampler(slice_len=segment_length, traj_key=TRAJ_KEY, strict_length=True)
+    return TensorDictReplayBuffer(storage=buffer.storage, sampler=sampler,
+                                  batch_size=2 * segment_length)
+
+
+def sample_pairs(segments: TensorDictReplayBuffer, n_pairs: int) -> TensorDictBase:
+    """``n_pairs`` random segment pairs ``[n, 2, k]`` (each segment from one trajectory)."""
+    k = segments.sampler.slice_len
+    return segments.sample(2 * n_pairs * k).reshape(n_pairs, 2, k)
+
+
+class QuerySelector(Protocol):
+    def __call__(self, candidates: TensorDictBase, m: int) -> torch.Tensor: ...
+
+
+class UniformSelector:
+    """Picks ``m`` candidates uniformly at random."""
+
+    def __init__(self, seed: int = 0) -> None:
+        self._rng = torch.Generator().manual_seed(seed)
+
+    def __call__(self, candidates: TensorDictBase, m: int) -> torch.Tensor:
+        return torch.randperm(candidates.shape[0], generator=self._rng)[:m]
+
+
+class DisagreementSelector:
+    """Picks the pairs whose predicted preference varies most across ensemble members (DRLHP)."""
+
+    def __init__(self, logits_fn: Callable[[TensorDictBase], torch.Tensor]) -> None:
+        self.logits_fn = logits_fn
+
+    @torch.no_grad()
+    def __call__(self, candidates: TensorDictBase, m: int) -> torch.Tensor:
+        p = torch.sigmoid(self.logits_fn(candidates))  # [M, E]
+        if p.ndim < 2 or p.shape[-1] < 2:
+            raise ValueError("DisagreementSelector needs an ensemble of at least 2 members")
+        return p.var(-1).topk(min(m, p.shape[0])).indices
+
+
+class EntropySelector:
+    """Picks the pairs whose (ensemble-mean) predicted preference is most uncertain."""
+
+    def __init__(self, logits_fn: Callable[[TensorDictBase], torch.Tensor]) -> None:
+        self.logits_fn = logits_fn
+
+    @torch.no_grad()
+    def __call__(self, candidates: TensorDictBase, m: int) -> torch.Tensor:
+        p = torch.sigmoid(self.logits_fn(candidates)).reshape(candidates.shape[0], -1).mean(-1)
+        p = p.clamp(1e-6, 1 - 1e-6)
+        entropy = -(p * p.log() + (1 - p) * (1 - p).log())
+        return entropy.topk(min(m, p.shape[0])).indices

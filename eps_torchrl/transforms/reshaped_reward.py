@@ -1,0 +1,94 @@
+"""``r~ = r_A + lambda * u^_H``, computed on every replay-buffer sample so it is never stale.
+
+Preferences between equal-length segments fix ``u^_H`` only up to an added constant (and,
+with an unknown rationality, a scale). The normalisation chosen here is an affine match to
+the task reward over the replay buffer's state-actions:
+
+    u_norm = (u - mean_B(u)) / std_B(u) * std_B(r_A) + mean_B(r_A)
+
+so ``lambda = 1`` weighs her expectation as much as the task reward, an unbiased human
+(``u^_H ~ r_A``) gives ``r~ ~ (1 + lambda) r_A``, and the per-step constant cannot pay the
+agent to end episodes early or late any more than ``r_A`` does. The statistics are refitted
+with ``u^_H``, so ``lambda`` keeps its meaning across refits (an affine change of ``u^_H``
+leaves ``u_norm`` unchanged).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.transforms import Transform
+
+REWARD, TASK_REWARD = ("next", "reward"), ("next", "task_reward")
+
+
+class AffineRewardNormalizer(torch.nn.Module):
+    """Maps ``u`` to the task reward's mean and spread, with statistics fitted on a sample."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        for name, value in (("u_mean", 0.0), ("u_std", 1.0), ("r_mean", 0.0), ("r_std", 1.0)):
+            self.register_buffer(name, torch.tensor(value))
+
+    @torch.no_grad()
+    def fit(self, u: torch.Tensor, task_reward: torch.Tensor) -> None:
+        """Fits the statistics on ``u`` and ``r_A`` of the same state-actions."""
+        self.u_mean.copy_(u.mean())
+        self.u_std.copy_(u.std().clamp_min(1e-6))
+        self.r_mean.copy_(task_reward.mean())
+        self.r_std.copy_(task_reward.std().clamp_min(1e-6))
+
+    def forward(self, u: torch.Tensor) -> torch.Tensor:
+        return (u - self.u_mean) / self.u_std * self.r_std + self.r_mean
+
+
+class ReshapedReward(Transform):
+    """Replay-buffer transform writing ``r_A + lambda * u_norm(s, a)`` to ``("next", "reward")``.
+
+    The stored task reward is never changed; the sample carries it as
+    ``("next", "task_reward")``. Put it on one buffer only, or ``lambda * u`` is added twice.
+
+    Args:
+        surrogate: ``(observation, action) -> u`` (e.g. the ensemble mean of a
+            :class:`~eps_torchrl.modules.SurrogateReward`).
+        lam: lambda >= 0.
+        normalizer: the affine normaliser; refit it with :meth:`refit` after ``u`` changes.
+        task_weight: weight of ``r_A`` (1 for EPS; 0 gives DRLHP's ``r~ = u_norm``).
+    """
+
+    def __init__(self, surrogate: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], lam: float,
+                 normalizer: AffineRewardNormalizer | None = None, task_weight: float = 1.0) -> None:
+        super().__init__(in_keys=["observation", "action", REWARD], out_keys=[REWARD, TASK_REWARD])
+        if not lam >= 0:
+            raise ValueError(f"lam={lam} is not allowed; allowed: lambda >= 0")
+        self.surrogate = surrogate
+        self.lam = float(lam)
+        self.task_weight = float(task_weight)
+        self.normalizer = normalizer or AffineRewardNormalizer()
+
+    @torch.no_grad()
+    def refit(self, sample: TensorDictBase) -> None:
+        """Refits the normaliser on a sample of buffer state-actions (raw, untransformed)."""
+        u = self.surrogate(sample["observation"], sample["action"])
+        self.normalizer.fit(u, sample.get(REWARD).squeeze(-1))
+
+    @torch.no_grad()
+    def shaped_reward(self, td: TensorDictBase) -> torch.Tensor:
+        u = self.normalizer(self.surrogate(td["observation"], td["action"]))
+        task = td.get(REWARD)
+        return self.task_weight * task + self.lam * u.reshape(task.shape)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        task = tensordict.get(REWARD)
+        tensordict.set(REWARD, self.shaped_reward(tensordict))
+        tensordict.set(TASK_REWARD, task)
+        return tensordict
+
+
+def ensemble_mean(reward_module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """``(obs, action) -> mean over members of u^_H`` for a SurrogateReward."""
+    def u(obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return reward_module.predict(obs, action)[0].mean(-1)
+    return u

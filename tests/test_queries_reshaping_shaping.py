@@ -1,0 +1,127 @@
+"""Queries from the replay buffer, the selectors, the reshaped reward, and policy shaping."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from eps_torchrl.envs import make_navigation
+from eps_torchrl.modules import (
+    PolicyShaping,
+    make_sac_actor,
+    product_of_categoricals,
+    product_of_gaussians,
+)
+from eps_torchrl.preferences import (
+    DisagreementSelector,
+    EntropySelector,
+    UniformSelector,
+    sample_pairs,
+    segment_buffer,
+)
+from eps_torchrl.transforms import ReshapedReward
+
+
+def filled_buffer(frames: int = 2000, transform=None) -> TensorDictReplayBuffer:
+    env = make_navigation("d1", batch_size=8, seed=0, exploring_starts=0.5)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10_000, ndim=2), batch_size=64,
+                                    transform=transform, prefetch=None)
+    collector = Collector(env, None, frames_per_batch=400, total_frames=frames,
+                          init_random_frames=frames)
+    for batch in collector:
+        buffer.extend(batch)
+    collector.shutdown()
+    return buffer
+
+
+def test_pairs_are_contiguous_slices_of_single_trajectories() -> None:
+    torch.manual_seed(0)
+    pairs = sample_pairs(segment_buffer(filled_buffer(), 6), 50)
+    assert pairs.shape == torch.Size([50, 2, 6])
+    ids = pairs["collector", "traj_ids"]
+    assert (ids == ids[..., :1]).all()
+    assert torch.equal(pairs["next", "observation"][..., :-1, :], pairs["observation"][..., 1:, :])
+    with pytest.raises(ValueError, match="segment_length=0 must be >= 1"):
+        segment_buffer(filled_buffer(400), 0)
+
+
+def test_selectors_pick_what_they_promise() -> None:
+    candidates = TensorDict({}, batch_size=[4, 2, 3])
+    chosen = UniformSelector(seed=0)(candidates, 3)
+    assert chosen.unique().numel() == 3
+    members = torch.tensor([[5.0, 5.0], [-4.0, 4.0], [0.1, 0.1], [3.0, -3.0]])  # [M, E] logits
+    assert set(DisagreementSelector(lambda c: members)(candidates, 2).tolist()) == {1, 3}
+    mean_uncertain = torch.tensor([[5.0], [0.05], [-6.0], [2.0]])
+    assert EntropySelector(lambda c: mean_uncertain)(candidates, 1).tolist() == [1]
+    with pytest.raises(ValueError, match="at least 2 members"):
+        DisagreementSelector(lambda c: mean_uncertain)(candidates, 1)
+
+
+def surrogate_of(scale: float, shift: float):
+    return lambda obs, action: scale * (obs[..., 0] - obs[..., 1]) + shift
+
+
+def test_reshaped_reward_is_computed_at_sample_time_and_never_stored() -> None:
+    shaping = ReshapedReward(surrogate_of(1.0, 0.0), lam=2.0)
+    buffer = filled_buffer(transform=shaping)
+    raw = buffer.storage[: len(buffer)].reshape(-1)
+    shaping.refit(raw)
+    torch.manual_seed(1)
+    sample = buffer.sample()
+    u = shaping.normalizer(surrogate_of(1.0, 0.0)(sample["observation"], sample["action"]))
+    assert torch.allclose(sample["next", "reward"],
+                          sample["next", "task_reward"] + 2.0 * u.unsqueeze(-1), atol=1e-5)
+    assert "task_reward" not in buffer.storage[: len(buffer)]["next"].keys()  # storage untouched
+    # Swap the surrogate: the next sample uses it at once (no stale rewards).
+    shaping.surrogate = surrogate_of(-1.0, 0.0)
+    shaping.refit(raw)
+    torch.manual_seed(1)
+    again = buffer.sample()
+    assert not torch.allclose(again["next", "reward"], sample["next", "reward"])
+
+
+def test_normalisation_keeps_lambda_meaning_across_refits() -> None:
+    raw = filled_buffer(800).storage[:100].reshape(-1)
+    a = ReshapedReward(surrogate_of(1.0, 0.0), lam=1.0)
+    b = ReshapedReward(surrogate_of(7.0, -30.0), lam=1.0)  # an affine change of u
+    a.refit(raw)
+    b.refit(raw)
+    assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
+    u = a.normalizer(surrogate_of(1.0, 0.0)(raw["observation"], raw["action"]))
+    task = raw["next", "reward"]
+    assert u.mean().item() == pytest.approx(task.mean().item(), abs=1e-3)
+    assert u.std().item() == pytest.approx(task.std().item(), rel=1e-3)
+
+
+def test_negative_lambda_is_refused() -> None:
+    with pytest.raises(ValueError, match="lam=-0.5 is not allowed; allowed: lambda >= 0"):
+        ReshapedReward(surrogate_of(1.0, 0.0), lam=-0.5)
+
+
+def test_products_of_distributions() -> None:
+    loc, scale = product_of_gaussians(torch.tensor([0.0]), torch.tensor([1.0]),
+                                      torch.tensor([3.0]), torch.tensor([2.0]))
+    assert loc.item() == pytest.approx(0.6) and scale.item() == pytest.approx(math.sqrt(0.8))
+    logp = product_of_categoricals(torch.tensor([0.0, 0.0, math.log(3)]),
+                                   torch.tensor([math.log(2), 0.0, 0.0]))
+    assert torch.allclose(logp.exp(), torch.tensor([2.0, 1.0, 3.0]) / 6)
+
+
+def test_policy_shaping_of_two_equal_actors_keeps_the_mode_and_narrows() -> None:
+    env = make_navigation("d1", batch_size=5)
+    spec = env.action_spec_unbatched
+    actor = make_sac_actor(2, spec, (32, 32))
+    shaped = PolicyShaping(actor, actor, spec)
+    td = env.reset()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        single, both = actor(td.clone()), shaped(td.clone())
+    assert torch.allclose(both["loc"], single["loc"], atol=1e-6)
+    assert torch.allclose(both["scale"], single["scale"] / math.sqrt(2), atol=1e-6)
+    assert torch.allclose(both["action"], single["action"], atol=1e-6)
+    assert env.rollout(4, shaped).shape == torch.Size([5, 4])
