@@ -1,10 +1,12 @@
 """Held-out preference accuracy of the expectation (EPS) and Bradley-Terry models on a domain.
 
-Segments are random-action slices from exploring-start rollouts; the domain's default
+Segments are random-action slices from exploring-start rollouts, or with ``--buffer`` slices
+of a recipe checkpoint's replay buffer (as Algorithm 1 queries them); the domain's default
 synthetic human labels ``--queries`` training pairs and 1,000 held-out pairs; ``T^_A`` is
 fitted first, then each reward model on the same labels. Prints and writes JSON.
 
     python benchmarks/preference_accuracy.py [--domain d1] [--queries 500] [--epochs 100]
+    python benchmarks/preference_accuracy.py --buffer runs/sac/d1/seed0/checkpoints/last.pt
 """
 
 from __future__ import annotations
@@ -15,11 +17,14 @@ import time
 from pathlib import Path
 
 import torch
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.humans import make_human
 from eps_torchrl.modules import GaussianDynamics, SurrogateReward
-from eps_torchrl.preferences.models import preference_accuracy
+from eps_torchrl.preferences import sample_pairs, segment_buffer
+from eps_torchrl.preferences.models import expectation_logits, preference_accuracy
+from eps_torchrl.training.checkpoint import load_checkpoint
 from eps_torchrl.training.fit import (
     bradley_terry_pair_logits,
     expectation_pair_logits,
@@ -33,6 +38,16 @@ def random_pairs(domain: str, n: int, k: int, seed: int):
     return env.rollout(k, break_when_any_done=False).reshape(n, 2, k)
 
 
+def buffer_pairs(checkpoint: Path, k: int):
+    """A pair sampler over the replay buffer saved in a recipe checkpoint."""
+    state = load_checkpoint(checkpoint)
+    size = state["config"]["sac"]["buffer_size"]
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(size, ndim=2))
+    buffer.load_state_dict(state["buffer"])
+    segments = segment_buffer(buffer, k)
+    return lambda n: sample_pairs(segments, n)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--domain", default="d1")
@@ -40,13 +55,18 @@ def main() -> None:
     ap.add_argument("--segment", type=int, default=10)
     ap.add_argument("--epochs", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--buffer", type=Path, default=None, help="a recipe checkpoint to slice")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/preference_accuracy.json"))
     args = ap.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     human = make_human(args.domain, seed=args.seed)
-    train = random_pairs(args.domain, args.queries, args.segment, args.seed)
-    test = random_pairs(args.domain, 1000, args.segment, args.seed + 1)
+    if args.buffer is None:
+        train = random_pairs(args.domain, args.queries, args.segment, args.seed)
+        test = random_pairs(args.domain, 1000, args.segment, args.seed + 1)
+    else:
+        draw = buffer_pairs(args.buffer, args.segment)
+        train, test = draw(args.queries), draw(1000)
     y_train, y_test = human.label(train)["label"], human.label(test)["label"]
     p = human.preference_probability(test)
     dynamics = GaussianDynamics(2, 2, obs_range=(0.0, float(human.layout.size)))
@@ -54,9 +74,16 @@ def main() -> None:
                                   exploring_starts=1.0).rollout(80, break_when_any_done=False)
     t0 = time.perf_counter()
     fit_dynamics(dynamics, transitions, steps=3000)
+    oracle_u = human.oracle_surrogate(test["observation"], test["action"])
+    true_log_t = human.world.motion.log_prob(test["observation"], test["action"],
+                                             test["next", "observation"])
+    ceiling = preference_accuracy(expectation_logits(oracle_u, torch.full_like(oracle_u, -20.0),
+                                                     true_log_t), y_test)
     result = {"domain": args.domain, "queries": args.queries, "segment": args.segment,
+              "segments_from": str(args.buffer) if args.buffer else "random actions",
               "epochs": args.epochs, "dynamics_fit_s": round(time.perf_counter() - t0, 1),
-              "human_self_consistency": round(torch.maximum(p, 1 - p).mean().item(), 4)}
+              "human_self_consistency": round(torch.maximum(p, 1 - p).mean().item(), 4),
+              "oracle_ceiling": round(ceiling, 4)}
     for name in ("expectation", "bradley_terry"):
         reward = SurrogateReward(2, 2, obs_range=(0.0, float(human.layout.size)))
         if name == "expectation":

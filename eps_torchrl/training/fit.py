@@ -51,9 +51,9 @@ def bradley_terry_pair_logits(reward: SurrogateReward, pairs: TensorDictBase) ->
 def fit_reward(reward: SurrogateReward, logits_fn: Callable[[TensorDictBase], torch.Tensor],
                pairs: TensorDictBase, labels: torch.Tensor, epochs: int = 50,
                batch_size: int = 64, lr: float = 3e-4, label_noise: float = 0.0,
-               seed: int = 0) -> list[float]:
+               seed: int = 0, weight_decay: float = 0.0) -> list[float]:
     """Cross-entropy fit of ``reward`` to labelled pairs; ``logits_fn(pairs)`` picks the model."""
-    opt = torch.optim.Adam(reward.parameters(), lr=lr)
+    opt = torch.optim.AdamW(reward.parameters(), lr=lr, weight_decay=weight_decay)
     g = torch.Generator().manual_seed(seed)
     n, losses = labels.shape[0], []
     for _ in range(epochs):
