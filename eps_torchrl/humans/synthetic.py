@@ -146,10 +146,11 @@ def _check_segments(segments: TensorDictBase) -> None:
 
 
 # ---------------------------------------------------------------------- factories
-def human_dir() -> Path:
+def belief_dir() -> Path:
+    """The folder of shipped beliefs (``configs/belief/<domain>.yaml``)."""
     from importlib import resources
 
-    return Path(str(resources.files("eps_torchrl.configs") / "human"))
+    return Path(str(resources.files("eps_torchrl.configs") / "belief"))
 
 
 def make_belief(layout: Layout, spec: Mapping[str, Any] | None) -> MotionModel:
@@ -164,22 +165,22 @@ def make_belief(layout: Layout, spec: Mapping[str, Any] | None) -> MotionModel:
 
 def make_human(domain: str | Layout, human: str = "default", seed: int = 0,
                **labeler: Any) -> SyntheticHuman:
-    """The shipped human of a domain (``configs/human/<domain>.yaml``) or ``"unbiased"``.
+    """The domain's default human (belief in ``configs/belief/<domain>.yaml``) or ``"unbiased"``.
 
-    Keyword arguments override her labeler settings, e.g. ``beta=2.0, mistake_rate=0.1``.
+    Keyword arguments are her labeler settings, e.g. ``beta=2.0, mistake_rate=0.1``.
     """
     layout = load_layout(domain)
     if human == "unbiased":
-        cfg: dict[str, Any] = {"belief": None, "labeler": {}}
+        cfg: dict[str, Any] = {"belief": None}
     elif human == "default":
-        path = human_dir() / f"{layout.name}.yaml"
+        path = belief_dir() / f"{layout.name}.yaml"
         if not path.is_file():
             raise ValueError(f"no default human for domain {layout.name!r}; write {path}")
         cfg = yaml.safe_load(path.read_text())
     else:
         raise ValueError(f"human={human!r} is not allowed; allowed: 'default', 'unbiased'")
     allowed = {f.name for f in fields(LabelerSettings)}
-    settings = {**(cfg.get("labeler") or {}), **labeler}
+    settings = dict(labeler)
     unknown = sorted(set(settings) - allowed)
     if unknown:
         raise ValueError(f"unknown labeler setting(s) {unknown}; allowed: {sorted(allowed)}")

@@ -10,11 +10,12 @@ from eps_torchrl.preferences.queries import (
     EntropySelector,
     QuerySelector,
     UniformSelector,
+    make_selector,
     sample_pairs,
     segment_buffer,
 )
 
 __all__ = [
     "DisagreementSelector", "EntropySelector", "PreferenceDataError", "PreferenceDataset",
-    "QuerySelector", "UniformSelector", "sample_pairs", "segment_buffer", "stack_pairs",
+    "QuerySelector", "UniformSelector", "make_selector", "sample_pairs", "segment_buffer", "stack_pairs",
 ]

@@ -72,3 +72,15 @@ class EntropySelector:
         p = p.clamp(1e-6, 1 - 1e-6)
         entropy = -(p * p.log() + (1 - p) * (1 - p).log())
         return entropy.topk(min(m, p.shape[0])).indices
+
+
+def make_selector(name: str, logits_fn: Callable[[TensorDictBase], torch.Tensor],
+                  seed: int = 0) -> QuerySelector:
+    """``"uniform"``, ``"entropy"`` or ``"disagreement"``."""
+    if name == "uniform":
+        return UniformSelector(seed)
+    if name == "entropy":
+        return EntropySelector(logits_fn)
+    if name == "disagreement":
+        return DisagreementSelector(logits_fn)
+    raise ValueError(f"selector={name!r} is not allowed; allowed: 'uniform', 'entropy', 'disagreement'")

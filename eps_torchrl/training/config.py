@@ -78,9 +78,55 @@ class RecipeConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
 
 
+SELECTORS = ("uniform", "entropy", "disagreement")
+
+
+@dataclass
+class PreferenceConfig:
+    """Steps 2-4 of Algorithm 1 (see :class:`~eps_torchrl.training.preference_hook.PreferenceSchedule`)."""
+
+    segment_length: int = 10
+    queries: int = 500
+    pairs_per_query: int = 50
+    candidates: int = 500
+    query_every: int = 2000
+    start_after: int = 2000
+    dynamics_steps: int = 20
+    reward_epochs: int = 20
+    reward_lr: float = 1e-3
+    normalizer_samples: int = 4096
+    model: str = "expectation"  # expectation (EPS) | bradley_terry (DRLHP)
+    members: int = 1  # reward ensemble size
+    selector: str = "entropy"  # uniform | entropy | disagreement
+
+
+@dataclass
+class HumanConfig:
+    """The synthetic human (configs/human/*.yaml); her belief is the domain's."""
+
+    kind: str = "default"  # default (the domain's biased human) | unbiased (T_H = T_A)
+    beta: float = 1.0
+    mistake_rate: float = 0.0
+    equal_margin: float = 0.0
+    skip_threshold: Any = None
+    myopic_discount: float = 1.0
+    deterministic: bool = False
+
+
+@dataclass
+class PreferenceRecipeConfig(RecipeConfig):
+    """Recipes that learn from a human: EPS and DRLHP."""
+
+    lam: float = 1.0  # the reconciliation knob lambda >= 0
+    human: HumanConfig = field(default_factory=HumanConfig)
+    oracle: bool = False  # use the exact u_H instead of learning it
+    preferences: PreferenceConfig = field(default_factory=PreferenceConfig)
+
+
 def register_schema() -> None:
-    """Stores the schema as ``recipe_schema`` for the recipes' defaults lists."""
+    """Stores the schemas as ``recipe_schema`` and ``preference_schema`` for defaults lists."""
     ConfigStore.instance().store(name="recipe_schema", node=RecipeConfig)
+    ConfigStore.instance().store(name="preference_schema", node=PreferenceRecipeConfig)
 
 
 def _positive(key: str, value: Any, allow_zero: bool = False) -> None:
@@ -104,9 +150,9 @@ def _check_known_keys(cfg: DictConfig, schema: type, prefix: str = "") -> None:
             _check_known_keys(cfg[key], sub, f"{prefix}{key}.")
 
 
-def validate(cfg: DictConfig, schema: type | None = None) -> Layout:
+def validate(cfg: DictConfig) -> Layout:
     """Checks keys, ranges and consistency of a composed config; returns the parsed layout."""
-    _check_known_keys(cfg, schema or RecipeConfig)
+    _check_known_keys(cfg, PreferenceRecipeConfig if "lam" in cfg else RecipeConfig)
     _positive("frames", cfg.frames)
     _positive("collect.num_envs", cfg.collect.num_envs)
     _positive("collect.frames_per_batch", cfg.collect.frames_per_batch)
@@ -148,6 +194,17 @@ def validate(cfg: DictConfig, schema: type | None = None) -> Layout:
         raise ConfigError(f"logger.backend={cfg.logger.backend!r} is not allowed; allowed: {list(BACKENDS)}")
     if cfg.logger.mode not in WANDB_MODES:
         raise ConfigError(f"logger.mode={cfg.logger.mode!r} is not allowed; allowed: {list(WANDB_MODES)}")
+    if "lam" in cfg:
+        if not cfg.lam >= 0:
+            raise ConfigError(f"lam={cfg.lam} is not allowed; allowed: lambda >= 0")
+        if cfg.human.kind not in ("default", "unbiased"):
+            raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed; allowed: 'default', 'unbiased'")
+        if cfg.preferences.selector not in SELECTORS:
+            raise ConfigError(f"preferences.selector={cfg.preferences.selector!r} is not allowed; "
+                              f"allowed: {list(SELECTORS)}")
+        if cfg.preferences.selector == "disagreement" and cfg.preferences.members < 2:
+            raise ConfigError("preferences.selector='disagreement' needs preferences.members >= 2")
+        _positive("preferences.members", cfg.preferences.members)
     try:
         torch.device(cfg.device)
     except RuntimeError as err:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import random
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -96,10 +97,16 @@ def loop_settings(cfg: DictConfig) -> LoopSettings:
 
 
 def finish_run(
-    trainer: OffPolicyTrainer, setup: RunSetup, cfg: DictConfig, extra: dict[str, Any] | None = None
+    trainer: OffPolicyTrainer, setup: RunSetup, cfg: DictConfig, extra: dict[str, Any] | None = None,
+    measure: Callable[[TensorDictBase], dict[str, float]] | None = None,
 ) -> dict[str, Any]:
-    """Final deterministic evaluation; writes eval.json, paths.png, eval_trajectories.pt."""
+    """Final deterministic evaluation; writes eval.json, paths.png, eval_trajectories.pt.
+
+    ``measure(episodes)`` adds method-specific measures of the evaluation episodes.
+    """
     metrics, episodes = trainer.evaluate()
+    if measure is not None:
+        metrics.update(measure(episodes))
     result: dict[str, Any] = {
         "method": cfg.method, "domain": setup.layout.name, "seed": cfg.seed,
         "frames": trainer.frames, "updates": trainer.updates,

@@ -5,5 +5,3 @@ belief:
     ice: {noise: 0.6}
     sand: {speed_factor: 1.0, noise: 0.05}
   pit_fear: {amplitude: 0.5, length: 1.0}
-labeler:
-  beta: 1.0

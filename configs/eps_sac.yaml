@@ -1,0 +1,23 @@
+# EPS (Algorithm 1): SAC on r_A + lam * u_H, u_H learned from the synthetic human's
+# expectation preferences read through the learned dynamics T^_A.
+#   python recipes/eps_sac.py domain=d1 lam=1.0 human=unbiased human.beta=2 oracle=true
+defaults:
+  - preference_schema
+  - domain: d1
+  - human: default
+  - logger: wandb
+  - _self_
+
+method: eps
+seed: 0
+frames: 30000
+lam: 1.0
+oracle: false
+run_dir: runs/${method}/${domain.name}/lam${lam}_seed${seed}
+
+hydra:
+  run:
+    dir: ${run_dir}
+  job:
+    chdir: false
+  output_subdir: .hydra

@@ -1,0 +1,79 @@
+"""The EPS recipe end to end on tiny budgets: outputs, oracle mode, exact resume, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from helpers import REPO, load_recipe
+from hydra import compose, initialize_config_dir
+
+from eps_torchrl.preferences import PreferenceDataset
+
+eps = load_recipe("eps_sac")
+TINY = ["frames=600", "collect.frames_per_batch=100", "collect.num_envs=4",
+        "collect.init_random_frames=200", "sac.hidden=[32,32]", "sac.batch_size=32",
+        "sac.buffer_size=2000", "eval.episodes=8", "eval.every=200", "checkpoint_every=200",
+        "preferences.start_after=200", "preferences.query_every=200", "preferences.queries=40",
+        "preferences.pairs_per_query=20", "preferences.candidates=40", "preferences.segment_length=5",
+        "preferences.dynamics_steps=5", "preferences.reward_epochs=2", "logger=none"]
+
+
+def config(run_dir: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        return compose("eps_sac", overrides=[*TINY, f"run_dir={run_dir}", *overrides])
+
+
+def test_tiny_eps_run_writes_the_contract_and_its_preferences(tmp_path: Path) -> None:
+    result = eps.train_eps(config(tmp_path))
+    saved = json.loads((tmp_path / "eval.json").read_text())
+    assert saved == result
+    assert saved["method"] == "eps" and saved["lam"] == 1.0 and saved["queries"] == 40
+    for key in ("return_mean", "success_rate", "explicability", "preference_accuracy"):
+        assert key in saved
+    assert 0.0 <= saved["preference_accuracy"] <= 1.0
+    data = PreferenceDataset.load(tmp_path / "preferences.npz")
+    assert len(data) == 40 and data.segment_length == 5 and data.annotators == ["d1-default"]
+    assert (tmp_path / "paths.png").is_file()
+
+
+def test_unbiased_human_and_labeler_settings_from_the_command_line(tmp_path: Path) -> None:
+    result = eps.train_eps(config(tmp_path, "human=unbiased", "human.mistake_rate=0.2", "frames=400"))
+    assert result["human"] == "unbiased" and result["queries"] == 40
+
+
+def test_oracle_mode_learns_nothing_and_reports_no_accuracy(tmp_path: Path) -> None:
+    result = eps.train_eps(config(tmp_path, "oracle=true", "frames=400"))
+    assert result["oracle"] is True and result["queries"] == 0
+    assert result["preference_accuracy"] is None
+    assert not (tmp_path / "preferences.npz").exists()
+
+
+def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
+    full = eps.train_eps(config(tmp_path / "full"))
+    half = tmp_path / "half"
+    eps.train_eps(config(half, "frames=300"))
+    resumed = eps.train_eps(config(half, f"resume={half / 'checkpoints' / 'last.pt'}"))
+    for key in ("frames", "updates", "queries", "return_mean", "explicability",
+                "preference_accuracy"):
+        assert resumed[key] == full[key], key
+    a = torch.load(tmp_path / "full" / "checkpoints" / "last.pt", weights_only=False)
+    b = torch.load(half / "checkpoints" / "last.pt", weights_only=False)
+    for key, value in a["hooks"]["0"]["reward"].items():
+        assert torch.equal(value, b["hooks"]["0"]["reward"][key]), key
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [("lam=-1", "lam=-1.0 is not allowed; allowed: lambda >= 0"),
+     ("human.kind=expert", "human.kind='expert' is not allowed"),
+     ("human.beta=0", "beta=0.0 must be > 0"),
+     ("preferences.selector=best", "preferences.selector='best' is not allowed"),
+     ("preferences.model=gpt", "preferences.model='gpt' is not allowed")],
+)
+def test_bad_preference_config(tmp_path: Path, override: str, message: str) -> None:
+    with pytest.raises(ValueError) as err:
+        eps.train_eps(config(tmp_path, override))
+    assert message in str(err.value)
