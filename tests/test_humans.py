@@ -129,3 +129,17 @@ def test_bad_human_arguments() -> None:
         BeliefMotion(load_layout("d3"), terrain={"lava": {"noise": 1.0}})
     with pytest.raises(KeyError, match="segments lack key"):
         make_human("d1").segment_scores(pairs_from_rollout().exclude("action"))
+
+
+def test_explicability_sums_her_score_over_each_masked_episode() -> None:
+    from eps_torchrl.evaluation import run_episodes
+    from eps_torchrl.evaluation.measures import explicability
+
+    human = make_human("d1")
+    episodes = run_episodes(make_navigation("d1", batch_size=6, seed=2), None, 50)
+    out = explicability(human, episodes)
+    mask = episodes["mask"]
+    per_step = human.step_scores(episodes)
+    expected = torch.stack([per_step[i][mask[i]].sum() for i in range(6)]).mean()
+    assert out["explicability"] == pytest.approx(expected.item(), rel=1e-5)
+    assert out["belief_log_likelihood_per_step"] < 5.0
