@@ -1,7 +1,8 @@
 """Cost growth of reward-model fitting: seconds per epoch for 100 ... 10,000 pairs, 1 vs 3 members.
 
 Expectation model, segments of 10 steps, minibatches of 64, 2x256 nets, one torch thread.
-``T^_A`` is a fixed (untrained) net: only the reward fit is timed.
+``T^_A`` is a fixed (untrained) net whose ``log T^_A`` is computed once per fit (as the
+recipes do); only the reward fit is timed.
 
     python benchmarks/reward_fit_cost.py [--sizes 100 300 1000 3000 10000]
 """
@@ -17,11 +18,12 @@ import torch
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.modules import GaussianDynamics, SurrogateReward
-from eps_torchrl.training.fit import expectation_pair_logits, fit_reward
+from eps_torchrl.training.fit import expectation_pair_logits, fit_reward, with_log_t_hat
 
 
 def seconds_per_epoch(pairs, labels, dynamics, members: int, epochs: int) -> float:
     reward = SurrogateReward(2, 2, members=members)
+    pairs = with_log_t_hat(dynamics, pairs.clone())
     logits = lambda p: expectation_pair_logits(reward, dynamics, p)
     fit_reward(reward, logits, pairs[:64], labels[:64], epochs=1)  # warm-up
     t0 = time.perf_counter()

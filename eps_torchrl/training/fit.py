@@ -33,12 +33,25 @@ def fit_dynamics(model: GaussianDynamics, transitions: TensorDictBase, steps: in
     return losses
 
 
+LOG_T_HAT = "log_t_hat"
+
+
+@torch.no_grad()
+def with_log_t_hat(dynamics: GaussianDynamics, pairs: TensorDictBase) -> TensorDictBase:
+    """Stores ``log T^_A(s'|s,a)`` (ensemble mean) in the pairs, so a reward fit, which holds
+    ``T^_A`` fixed, computes it once instead of once per minibatch and epoch."""
+    return pairs.set(LOG_T_HAT, dynamics.log_prob(pairs).mean(-1, keepdim=True))
+
+
 def expectation_pair_logits(reward: SurrogateReward, dynamics: GaussianDynamics,
                             pairs: TensorDictBase) -> torch.Tensor:
     """EPS preference logits ``[N, E]`` of pairs ``[N, 2, k]`` (``log T^_A`` held fixed)."""
     mean, log_std = reward.predict(pairs["observation"], pairs["action"])
-    with torch.no_grad():
-        log_t = dynamics.log_prob(pairs).mean(-1, keepdim=True)  # ensemble mean of T^_A
+    if LOG_T_HAT in pairs.keys():
+        log_t = pairs[LOG_T_HAT]
+    else:
+        with torch.no_grad():
+            log_t = dynamics.log_prob(pairs).mean(-1, keepdim=True)  # ensemble mean of T^_A
     return expectation_logits(mean, log_std, log_t.expand_as(mean))
 
 

@@ -23,6 +23,7 @@ from eps_torchrl.training.fit import (
     expectation_pair_logits,
     fit_dynamics,
     fit_reward,
+    with_log_t_hat,
 )
 from eps_torchrl.transforms.reshaped_reward import ReshapedReward
 
@@ -113,6 +114,8 @@ class PreferenceLearningHook:
         answers = self.human.label(chosen)
         self.dataset.append(chosen, answers["label"], self.human.name, skipped=answers["skipped"])
         pairs, labels = self.dataset.trainable()
+        if s.model == "expectation":
+            pairs = with_log_t_hat(self.dynamics, pairs)
         losses = fit_reward(self.reward, self.logits, pairs, labels, epochs=s.reward_epochs,
                             lr=s.reward_lr, seed=frames)
         with torch.no_grad():
