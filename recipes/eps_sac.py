@@ -103,7 +103,7 @@ def train_eps(cfg: DictConfig) -> dict:
 def main(cfg: DictConfig) -> None:
     try:
         r = train_eps(cfg)
-    except (ConfigError, LayoutError, CheckpointError, ValueError) as err:
+    except (ConfigError, LayoutError, CheckpointError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     print(f"eps {r['domain']} lam {r['lam']} seed {r['seed']}: return {r['return_mean']:.1f}, "

@@ -69,7 +69,7 @@ def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
     "override, message",
     [("lam=-1", "lam=-1.0 is not allowed; allowed: lambda >= 0"),
      ("human.kind=expert", "human.kind='expert' is not allowed"),
-     ("human.beta=0", "beta=0.0 must be > 0"),
+     ("human.beta=0", "human.beta=0.0 must be > 0"),
      ("preferences.selector=best", "preferences.selector='best' is not allowed"),
      ("preferences.model=gpt", "preferences.model='gpt' is not allowed")],
 )

@@ -15,6 +15,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from eps_torchrl.envs.layout import Layout
+from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
 
 
@@ -202,6 +203,13 @@ def validate(cfg: DictConfig) -> Layout:
         if cfg.preferences.selector not in SELECTORS:
             raise ConfigError(f"preferences.selector={cfg.preferences.selector!r} is not allowed; "
                               f"allowed: {list(SELECTORS)}")
+        if cfg.preferences.model not in ("expectation", "bradley_terry"):
+            raise ConfigError(f"preferences.model={cfg.preferences.model!r} is not allowed; "
+                              "allowed: ['expectation', 'bradley_terry']")
+        try:
+            LabelerSettings(**{k: v for k, v in cfg.human.items() if k != "kind"})
+        except ValueError as err:
+            raise ConfigError(f"human.{err}") from err
         if cfg.preferences.selector == "disagreement" and cfg.preferences.members < 2:
             raise ConfigError("preferences.selector='disagreement' needs preferences.members >= 2")
         _positive("preferences.members", cfg.preferences.members)
