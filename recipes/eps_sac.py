@@ -12,29 +12,26 @@ buffer is sampled.
 
 from __future__ import annotations
 
-import sys
-
 import hydra
 from omegaconf import DictConfig
 
-from eps_torchrl.envs import LayoutError, make_navigation
+from eps_torchrl.envs import make_navigation
 from eps_torchrl.evaluation.measures import explicability
 from eps_torchrl.training import SACUpdater, make_sac_loss
-from eps_torchrl.training.checkpoint import CheckpointError
-from eps_torchrl.training.config import ConfigError, register_schema
+from eps_torchrl.training.config import register_schema
 from eps_torchrl.training.loop import OffPolicyTrainer
 from eps_torchrl.training.preference_setup import (
     PREFERENCE_RESUME_KEYS,
     build_preference_parts,
     preference_results,
 )
-from eps_torchrl.training.run import finish_run, loop_settings, make_collector, prepare_run
+from eps_torchrl.training.run import finish_run, loop_settings, make_collector, prepare_run, run_cli
 
 register_schema()
 TASK_WEIGHT = 1.0  # EPS: r_A + lam * u_H (DRLHP uses 0)
 
 
-def train_preference_method(cfg: DictConfig, task_weight: float = TASK_WEIGHT) -> dict:
+def train_eps(cfg: DictConfig, task_weight: float = TASK_WEIGHT) -> dict:
     """Builds the parts, trains (or resumes) and writes the run's outputs."""
     setup = prepare_run(cfg)
     layout = setup.layout
@@ -63,20 +60,12 @@ def train_preference_method(cfg: DictConfig, task_weight: float = TASK_WEIGHT) -
                       measure=lambda episodes: explicability(parts.human, episodes))
 
 
-train_eps = train_preference_method
-
-
 @hydra.main(config_path="../configs", config_name="eps_sac", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    try:
-        r = train_eps(cfg)
-    except (ConfigError, LayoutError, CheckpointError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(f"{r['method']} {r['domain']} lam {r['lam']} seed {r['seed']}: return "
-          f"{r['return_mean']:.1f}, success {r['success_rate']:.0%}, explicability "
-          f"{r['explicability']:.1f}, preference accuracy {r['preference_accuracy']} "
-          f"({r['wall_seconds']:.0f} s) -> {cfg.run_dir}")
+    run_cli(train_eps, cfg, lambda r: (
+        f"eps {r['domain']} lam {r['lam']} seed {r['seed']}: return {r['return_mean']:.1f}, "
+        f"success {r['success_rate']:.0%}, explicability {r['explicability']:.1f}, "
+        f"preference accuracy {r['preference_accuracy']}"))
 
 
 if __name__ == "__main__":

@@ -10,15 +10,12 @@ checkpoints in ``run_dir``.
 
 from __future__ import annotations
 
-import sys
-
 import hydra
 from omegaconf import DictConfig
 
-from eps_torchrl.envs import LayoutError, make_navigation
+from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
-from eps_torchrl.training.checkpoint import CheckpointError
-from eps_torchrl.training.config import ConfigError, register_schema
+from eps_torchrl.training.config import register_schema
 from eps_torchrl.training.loop import OffPolicyTrainer
 from eps_torchrl.training.run import (
     finish_run,
@@ -26,6 +23,7 @@ from eps_torchrl.training.run import (
     make_collector,
     make_replay_buffer,
     prepare_run,
+    run_cli,
 )
 
 register_schema()
@@ -67,15 +65,9 @@ def train_sac(cfg: DictConfig) -> dict:
 
 @hydra.main(config_path="../configs", config_name="sac", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    try:
-        result = train_sac(cfg)
-    except (ConfigError, LayoutError, CheckpointError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(f"{result['method']} {result['domain']} seed {result['seed']}: return "
-          f"{result['return_mean']:.1f} +- {result['return_std']:.1f}, success "
-          f"{result['success_rate']:.0%}, pit {result['failure_rate']:.0%} "
-          f"({result['wall_seconds']:.0f} s) -> {cfg.run_dir}")
+    run_cli(train_sac, cfg, lambda r: (
+        f"sac {r['domain']} seed {r['seed']}: return {r['return_mean']:.1f} +- "
+        f"{r['return_std']:.1f}, success {r['success_rate']:.0%}, pit {r['failure_rate']:.0%}"))
 
 
 if __name__ == "__main__":

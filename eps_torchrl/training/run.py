@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import random
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,11 +24,11 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
-from eps_torchrl.envs.layout import Layout
+from eps_torchrl.envs.layout import Layout, LayoutError
 from eps_torchrl.evaluation.plots import save_paths_figure
 from eps_torchrl.evaluation.rollouts import episode_paths
-from eps_torchrl.training.checkpoint import load_checkpoint
-from eps_torchrl.training.config import validate
+from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
+from eps_torchrl.training.config import ConfigError, validate
 from eps_torchrl.training.loggers import make_logger
 from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
 from eps_torchrl.utils.atomic import atomic_write
@@ -127,6 +128,18 @@ def finish_run(
         if hasattr(experiment, "finish"):
             experiment.finish()
     return result
+
+
+def run_cli(train: Callable[[DictConfig], dict[str, Any]], cfg: DictConfig,
+            summary: Callable[[dict[str, Any]], str]) -> None:
+    """A recipe's entry point: train, print a one-line summary; a bad input prints
+    ``error: ...`` (one line naming the value and what is allowed) and exits with status 2."""
+    try:
+        result = train(cfg)
+    except (ConfigError, LayoutError, CheckpointError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(f"{summary(result)} ({result['wall_seconds']:.0f} s) -> {cfg.run_dir}")
 
 
 def save_eval_trajectories(episodes: TensorDictBase, path: Path) -> None:
