@@ -91,8 +91,11 @@ class PreferenceLearningHook:
     def __call__(self, trainer: Any, batch: TensorDictBase) -> dict[str, float]:
         s, metrics = self.schedule, {}
         if self.dynamics is not None and trainer.frames >= s.start_after:
-            losses = fit_dynamics(self.dynamics, self.raw.sample(), steps=s.dynamics_steps,
-                                  optimizer=self.dyn_opt, seed=trainer.frames)
+            # Fresh transitions for every gradient step, not one batch reused.
+            fresh = self.raw.sample(self.raw.batch_size * s.dynamics_steps)
+            losses = fit_dynamics(self.dynamics, fresh, steps=s.dynamics_steps,
+                                  batch_size=self.raw.batch_size, optimizer=self.dyn_opt,
+                                  seed=trainer.frames)
             metrics["prefs/dynamics_nll"] = losses[-1]
         if trainer.frames < self.next_query:
             return metrics
