@@ -15,9 +15,7 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from eps_torchrl.envs import make_navigation
 from eps_torchrl.evaluation.measures import explicability
-from eps_torchrl.training import SACUpdater, make_sac_loss
 from eps_torchrl.training.config import register_schema
 from eps_torchrl.training.loop import OffPolicyTrainer
 from eps_torchrl.training.preference_setup import (
@@ -25,7 +23,16 @@ from eps_torchrl.training.preference_setup import (
     build_preference_parts,
     preference_results,
 )
-from eps_torchrl.training.run import finish_run, loop_settings, make_collector, prepare_run, run_cli
+from eps_torchrl.training.run import (
+    eval_env_factory,
+    finish_run,
+    loop_settings,
+    make_collector,
+    make_sac,
+    make_training_env,
+    prepare_run,
+    run_cli,
+)
 
 register_schema()
 TASK_WEIGHT = 1.0  # EPS: r_A + lam * u_H (DRLHP uses 0)
@@ -35,21 +42,15 @@ def train_eps(cfg: DictConfig, task_weight: float = TASK_WEIGHT) -> dict:
     """Builds the parts, trains (or resumes) and writes the run's outputs."""
     setup = prepare_run(cfg)
     layout = setup.layout
-    env = make_navigation(layout, batch_size=cfg.collect.num_envs, seed=cfg.seed, device=cfg.device,
-                          exploring_starts=cfg.collect.exploring_starts)
-    loss = make_sac_loss(
-        obs_dim=2, action_spec=env.action_spec_unbatched, hidden=tuple(cfg.sac.hidden),
-        gamma=cfg.sac.gamma, alpha_init=cfg.sac.alpha_init, target_entropy=cfg.sac.target_entropy,
-        obs_range=(0.0, float(layout.size)), device=cfg.device,
-    )
-    updater = SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
+    env = make_training_env(cfg, layout)  # batched, exploring starts
+    updater = make_sac(cfg, env)  # SACLoss (TanhNormal actor, twin Q, learned alpha) + Adam
     parts = build_preference_parts(cfg, layout, task_weight)  # human, learners, shaping, hook
 
-    policy = loss.actor_network
+    policy = updater.loss.actor_network
     trainer = OffPolicyTrainer(
         collector=make_collector(env, policy, cfg), buffer=parts.buffer, updater=updater,
         policy=policy, settings=loop_settings(cfg), run_dir=setup.run_dir, logger=setup.logger,
-        eval_env_fn=lambda seed, n: make_navigation(layout, batch_size=n, seed=seed, device=cfg.device),
+        eval_env_fn=eval_env_factory(cfg, layout),
         hooks=[parts.hook], config=setup.config,
     )
     if setup.checkpoint is not None:

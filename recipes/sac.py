@@ -13,15 +13,16 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from eps_torchrl.envs import make_navigation
-from eps_torchrl.training import SACUpdater, make_sac_loss
 from eps_torchrl.training.config import register_schema
 from eps_torchrl.training.loop import OffPolicyTrainer
 from eps_torchrl.training.run import (
+    eval_env_factory,
     finish_run,
     loop_settings,
     make_collector,
     make_replay_buffer,
+    make_sac,
+    make_training_env,
     prepare_run,
     run_cli,
 )
@@ -33,25 +34,16 @@ def train_sac(cfg: DictConfig) -> dict:
     """Builds the parts, trains (or resumes) and writes the run's outputs."""
     setup = prepare_run(cfg)
     layout = setup.layout
-    env = make_navigation(layout, batch_size=cfg.collect.num_envs, seed=cfg.seed, device=cfg.device,
-                          exploring_starts=cfg.collect.exploring_starts)
-
-    loss = make_sac_loss(
-        obs_dim=2, action_spec=env.action_spec_unbatched, hidden=tuple(cfg.sac.hidden),
-        gamma=cfg.sac.gamma, alpha_init=cfg.sac.alpha_init,
-        target_entropy=cfg.sac.target_entropy, obs_range=(0.0, float(layout.size)),
-        device=cfg.device,
-    )
-    updater = SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
-    policy = loss.actor_network  # shares its parameters with the loss: updates act at once
+    env = make_training_env(cfg, layout)  # batched, exploring starts
+    updater = make_sac(cfg, env)  # SACLoss (TanhNormal actor, twin Q, learned alpha) + Adam
+    policy = updater.loss.actor_network  # shares its parameters with the loss: updates act at once
 
     trainer = OffPolicyTrainer(
         collector=make_collector(env, policy, cfg),
         buffer=make_replay_buffer(cfg),
         updater=updater,
         policy=policy,
-        eval_env_fn=lambda seed, n: make_navigation(layout, batch_size=n, seed=seed,
-                                                    device=cfg.device),
+        eval_env_fn=eval_env_factory(cfg, layout),
         settings=loop_settings(cfg),
         run_dir=setup.run_dir,
         logger=setup.logger,

@@ -1,7 +1,7 @@
 """The off-policy training loop every recipe drives: collect, store, (hooks), update, evaluate.
 
 Hooks are where a recipe adds its own steps between collection and the policy update (EPS
-fits dynamics and the surrogate reward there); anything with ``state_dict`` goes into the
+fits dynamics and the surrogate reward there); a hook's ``state_dict`` goes into the
 checkpoint. Resuming restores every piece of state, the collector's in-flight episode and
 all random generators included, so a resumed run continues exactly as if uninterrupted.
 """
@@ -64,7 +64,6 @@ class OffPolicyTrainer:
         run_dir: where checkpoints and the learning curve go.
         logger: a TorchRL logger, or ``None``.
         hooks: recipe steps run on each batch before the updates.
-        extra_state: further objects with ``state_dict``/``load_state_dict`` to checkpoint.
     """
 
     def __init__(
@@ -78,14 +77,12 @@ class OffPolicyTrainer:
         run_dir: str | Path,
         logger: Logger | None = None,
         hooks: Sequence[Hook] = (),
-        extra_state: dict[str, Any] | None = None,
         config: dict | None = None,
     ) -> None:
         self.collector, self.buffer, self.updater, self.policy = collector, buffer, updater, policy
         self.eval_env_fn, self.settings, self.logger = eval_env_fn, settings, logger
         self.run_dir = Path(run_dir)
         self.hooks = list(hooks)
-        self.extra_state = dict(extra_state or {})
         self.config = config or {}
         self.frames = 0
         self.updates = 0
@@ -194,7 +191,6 @@ class OffPolicyTrainer:
             "torch_rng": torch.get_rng_state(),
             "hooks": {str(i): h.state_dict() for i, h in enumerate(self.hooks)
                       if hasattr(h, "state_dict")},
-            "extra": {k: v.state_dict() for k, v in self.extra_state.items()},
             "logger_id": wandb_run_id(self.logger),
         }
 
@@ -213,8 +209,6 @@ class OffPolicyTrainer:
         for i, h in enumerate(self.hooks):
             if str(i) in state["hooks"]:
                 h.load_state_dict(state["hooks"][str(i)])
-        for key, obj in self.extra_state.items():
-            obj.load_state_dict(state["extra"][key])
 
     def save(self, path: str | Path | None = None) -> Path:
         """Atomically writes the full state (default ``run_dir/checkpoints/last.pt``)."""

@@ -24,13 +24,16 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
+from eps_torchrl.envs.domains import make_navigation
 from eps_torchrl.envs.layout import Layout, LayoutError
+from eps_torchrl.envs.navigation import NavigationEnv
 from eps_torchrl.evaluation.plots import save_paths_figure
 from eps_torchrl.evaluation.rollouts import episode_paths
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, validate
 from eps_torchrl.training.loggers import make_logger
 from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
+from eps_torchrl.training.sac_update import SACUpdater, make_sac_loss
 from eps_torchrl.utils.atomic import atomic_write
 
 
@@ -68,6 +71,28 @@ def prepare_run(cfg: DictConfig) -> RunSetup:
     )
     return RunSetup(layout=layout, run_dir=run_dir, logger=logger, checkpoint=checkpoint,
                     config=config)
+
+
+def make_training_env(cfg: DictConfig, layout: Layout) -> NavigationEnv:
+    """The batched env the collector steps (with the config's exploring starts)."""
+    return make_navigation(layout, batch_size=cfg.collect.num_envs, seed=cfg.seed,
+                           device=cfg.device, exploring_starts=cfg.collect.exploring_starts)
+
+
+def eval_env_factory(cfg: DictConfig, layout: Layout) -> Callable[[int, int], NavigationEnv]:
+    """``(seed, episodes) -> env`` for deterministic evaluation from the start cell."""
+    return lambda seed, n: make_navigation(layout, batch_size=n, seed=seed, device=cfg.device)
+
+
+def make_sac(cfg: DictConfig, env: NavigationEnv) -> SACUpdater:
+    """SACLoss and its updater from ``cfg.sac`` (the acting policy is ``.loss.actor_network``)."""
+    loss = make_sac_loss(
+        obs_dim=env.observation_spec["observation"].shape[-1],
+        action_spec=env.action_spec_unbatched, hidden=tuple(cfg.sac.hidden), gamma=cfg.sac.gamma,
+        alpha_init=cfg.sac.alpha_init, target_entropy=cfg.sac.target_entropy,
+        obs_range=(0.0, float(env.layout.size)), device=cfg.device,
+    )
+    return SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
 
 
 def make_collector(env: EnvBase, policy: TensorDictModuleBase, cfg: DictConfig) -> Collector:
@@ -154,6 +179,7 @@ def load_eval_trajectories(path: str | Path) -> TensorDictBase:
 
 
 __all__ = [
-    "OffPolicyTrainer", "RunSetup", "finish_run", "load_eval_trajectories", "loop_settings",
-    "make_collector", "make_replay_buffer", "prepare_run", "seed_everything",
+    "OffPolicyTrainer", "RunSetup", "eval_env_factory", "finish_run", "load_eval_trajectories",
+    "loop_settings", "make_collector", "make_replay_buffer", "make_sac", "make_training_env",
+    "prepare_run", "run_cli", "seed_everything",
 ]

@@ -20,7 +20,6 @@ def make_sac_loss(
     gamma: float = 0.99,
     alpha_init: float = 1.0,
     target_entropy: float | str = "auto",
-    deactivate_vmap: bool = False,
     obs_range: tuple[float, float] = (-1.0, 1.0),
     device: torch.device | str = "cpu",
 ) -> SACLoss:
@@ -29,8 +28,7 @@ def make_sac_loss(
     qvalue = make_sac_qvalue(obs_dim, action_spec.shape[-1], hidden, obs_range=obs_range,
                              device=device)
     loss = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2", alpha_init=alpha_init,
-                   target_entropy=target_entropy, action_spec=action_spec, delay_qvalue=True,
-                   deactivate_vmap=deactivate_vmap)
+                   target_entropy=target_entropy, action_spec=action_spec, delay_qvalue=True)
     loss.make_value_estimator(gamma=gamma)
     return loss
 
