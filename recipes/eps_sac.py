@@ -55,7 +55,10 @@ def train_eps(cfg: DictConfig, task_weight: float = TASK_WEIGHT) -> dict:
     )
     if setup.checkpoint is not None:
         trainer.resume(setup.checkpoint, must_match=PREFERENCE_RESUME_KEYS)
-    trainer.train()
+    try:
+        trainer.train()
+    finally:
+        parts.close()  # stops the labelling service of human=web
     extra = preference_results(parts, cfg, layout, setup.run_dir)
     return finish_run(trainer, setup, cfg, extra,
                       measure=lambda episodes: explicability(parts.human, episodes))

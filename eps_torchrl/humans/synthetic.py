@@ -23,6 +23,7 @@ from eps_torchrl.envs.layout import Layout
 from eps_torchrl.envs.motion import MotionModel, TerrainMotion
 from eps_torchrl.envs.world import NavigationWorld
 from eps_torchrl.humans.belief import BeliefMotion, gaussian_kl
+from eps_torchrl.preferences.dataset import PreferenceDataset
 
 SEGMENT_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"))
 
@@ -117,6 +118,19 @@ class SyntheticHuman:
             skipped = scores.max(1).values < s.skip_threshold
         label = torch.where(skipped, torch.full_like(label, float("nan")), label)
         return TensorDict({"label": label, "skipped": skipped, "score": scores}, batch_size=[n])
+
+    def answer(self, pairs: TensorDictBase) -> PreferenceDataset:
+        """The labeler interface of the preference recipes: her answers as a dataset."""
+        answers = self.label(pairs)
+        out = PreferenceDataset(pairs.shape[-1])
+        out.append(pairs, answers["label"], self.name, skipped=answers["skipped"])
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": self._rng.get_state()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self._rng.set_state(state["rng"])
 
     # ------------------------------------------------------------------ oracle
     @torch.no_grad()

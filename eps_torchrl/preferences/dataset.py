@@ -54,8 +54,11 @@ class PreferenceDataset:
 
     # ------------------------------------------------------------------ growing
     def append(self, pairs: TensorDictBase, labels: torch.Tensor, annotator: str,
-               skipped: torch.Tensor | None = None, when: float | None = None) -> None:
-        """Adds answered pairs ``[n, 2, k]`` with labels ``[n]`` from one annotator."""
+               skipped: torch.Tensor | None = None, when: float | torch.Tensor | None = None) -> None:
+        """Adds answered pairs ``[n, 2, k]`` with labels ``[n]`` from one annotator.
+
+        ``when`` is one time for all (default: now) or one per pair (seconds since the epoch).
+        """
         if pairs.ndim != 3 or pairs.shape[1] != 2:
             raise PreferenceDataError(f"pairs must be shaped [n, 2, k], got {list(pairs.shape)}")
         missing = [_key_name(k) for k in PAIR_KEYS if k not in pairs.keys(include_nested=True)]
@@ -87,8 +90,25 @@ class PreferenceDataset:
         self.skipped = torch.cat([self.skipped, skipped])
         self.annotator_ids = torch.cat([self.annotator_ids, torch.full(
             (n,), self.annotators.index(annotator), dtype=torch.int64)])
-        self.times = torch.cat([self.times, torch.full(
-            (n,), time.time() if when is None else float(when), dtype=torch.float64)])
+        if when is None:
+            when = time.time()
+        times = torch.as_tensor(when, dtype=torch.float64).reshape(-1)
+        if times.numel() not in (1, n):
+            raise PreferenceDataError(f"{times.numel()} answer times for {n} pairs; give 1 or {n}")
+        self.times = torch.cat([self.times, times.expand(n).clone()])
+
+    def extend(self, other: PreferenceDataset) -> None:
+        """Appends every answer of ``other`` in order, keeping each one's annotator and time."""
+        if other.pairs is None:
+            return
+        ids, start = other.annotator_ids, 0
+        while start < len(other):  # one append per run of rows from the same annotator
+            end = start + 1
+            while end < len(other) and ids[end] == ids[start]:
+                end += 1
+            self.append(other.pairs[start:end], other.labels[start:end], other.annotator_of(start),
+                        skipped=other.skipped[start:end], when=other.times[start:end])
+            start = end
 
     def trainable(self) -> tuple[TensorDict, torch.Tensor]:
         """The pairs and labels that were answered (skipped ones left out)."""

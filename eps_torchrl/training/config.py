@@ -101,17 +101,34 @@ class PreferenceConfig:
     selector: str = "entropy"  # uniform | entropy | disagreement
 
 
+HUMAN_KINDS = ("default", "unbiased", "web", "web_async")
+
+
+@dataclass
+class WebConfig:
+    """The labelling service of ``human=web`` / ``human=web_async`` (docs/labelling.md)."""
+
+    host: str = "127.0.0.1"  # this machine only; 0.0.0.0 to let others on the network label
+    port: int = 8765  # 0: any free port (the URL is printed and saved in <run_dir>/labelling.json)
+    token: Any = None  # the session token in the URL (default: a fresh random one)
+    timeout_s: float = 600.0  # web: the longest wait for one round's answers
+    db: Any = None  # the label database (default: <run_dir>/labels.sqlite)
+    answers_per_pair: int = 1
+
+
 @dataclass
 class HumanConfig:
-    """The synthetic human (configs/human/*.yaml); her belief is the domain's."""
+    """Who answers (configs/human/*.yaml): a synthetic human (her belief is the domain's) or people."""
 
-    kind: str = "default"  # default (the domain's biased human) | unbiased (T_H = T_A)
+    # default (the domain's biased human) | unbiased (T_H = T_A) | web | web_async (people)
+    kind: str = "default"
     beta: float = 1.0
     mistake_rate: float = 0.0
     equal_margin: float = 0.0
     skip_threshold: Any = None
     myopic_discount: float = 1.0
     deterministic: bool = False
+    web: WebConfig = field(default_factory=WebConfig)
 
 
 @dataclass
@@ -198,8 +215,13 @@ def validate(cfg: DictConfig) -> Layout:
     if "lam" in cfg:
         if not cfg.lam >= 0:
             raise ConfigError(f"lam={cfg.lam} is not allowed; allowed: lambda >= 0")
-        if cfg.human.kind not in ("default", "unbiased"):
-            raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed; allowed: 'default', 'unbiased'")
+        if cfg.human.kind not in HUMAN_KINDS:
+            raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed; allowed: {list(HUMAN_KINDS)}")
+        web = cfg.human.web
+        if not 0 <= web.port <= 65535:
+            raise ConfigError(f"human.web.port={web.port} is not allowed; allowed: 0 (any free) to 65535")
+        _positive("human.web.timeout_s", web.timeout_s, allow_zero=True)
+        _positive("human.web.answers_per_pair", web.answers_per_pair)
         if cfg.preferences.selector not in SELECTORS:
             raise ConfigError(f"preferences.selector={cfg.preferences.selector!r} is not allowed; "
                               f"allowed: {list(SELECTORS)}")
@@ -207,7 +229,7 @@ def validate(cfg: DictConfig) -> Layout:
             raise ConfigError(f"preferences.model={cfg.preferences.model!r} is not allowed; "
                               "allowed: ['expectation', 'bradley_terry']")
         try:
-            LabelerSettings(**{k: v for k, v in cfg.human.items() if k != "kind"})
+            LabelerSettings(**{k: v for k, v in cfg.human.items() if k not in ("kind", "web")})
         except ValueError as err:
             raise ConfigError(f"human.{err}") from err
         if cfg.preferences.selector == "disagreement" and cfg.preferences.members < 2:

@@ -7,13 +7,12 @@ The same hook serves EPS (expectation model, ``r_A + lambda u``) and DRLHP (Brad
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
 
-from eps_torchrl.humans.synthetic import SyntheticHuman
 from eps_torchrl.modules.learners import GaussianDynamics, SurrogateReward
 from eps_torchrl.preferences.dataset import PreferenceDataset
 from eps_torchrl.preferences.models import preference_accuracy
@@ -28,6 +27,22 @@ from eps_torchrl.training.fit import (
 from eps_torchrl.transforms.reshaped_reward import ReshapedReward
 
 MODELS = ("expectation", "bradley_terry")
+
+
+class Labeler(Protocol):
+    """Who answers queries: a :class:`~eps_torchrl.humans.SyntheticHuman` or people on the web.
+
+    ``answer`` receives one round's pairs and returns the answers that are in, as a dataset
+    (a synthetic human answers them all at once; people may answer later rounds late).
+    """
+
+    name: str
+
+    def answer(self, pairs: TensorDictBase) -> PreferenceDataset: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
 @dataclass
@@ -70,13 +85,14 @@ class PreferenceLearningHook:
         dataset: where answers go (a fresh one by default).
     """
 
-    def __init__(self, buffer: ReplayBuffer, shaping: ReshapedReward, human: SyntheticHuman,
+    def __init__(self, buffer: ReplayBuffer, shaping: ReshapedReward, human: Labeler,
                  schedule: PreferenceSchedule, dynamics: GaussianDynamics | None = None,
                  reward: SurrogateReward | None = None, selector: QuerySelector | None = None,
                  dataset: PreferenceDataset | None = None) -> None:
         self.shaping, self.human, self.schedule = shaping, human, schedule
         self.dynamics, self.reward, self.selector = dynamics, reward, selector
-        self.dataset = dataset or PreferenceDataset(schedule.segment_length)
+        self.dataset = dataset if dataset is not None else PreferenceDataset(schedule.segment_length)
+        self.asked = len(self.dataset)  # pairs sent to the labeler (people may not have answered)
         self.raw = TensorDictReplayBuffer(storage=buffer.storage, batch_size=256)  # no transform
         self.segments = segment_buffer(buffer, schedule.segment_length)
         self.dyn_opt = torch.optim.Adam(dynamics.parameters(), lr=1e-3) if dynamics else None
@@ -100,7 +116,7 @@ class PreferenceLearningHook:
         if trainer.frames < self.next_query:
             return metrics
         self.next_query += s.query_every
-        if self.reward is not None and len(self.dataset) < s.queries:
+        if self.reward is not None and self.asked < s.queries:
             metrics.update(self._query_and_fit(trainer.frames))
         self.shaping.refit(self.raw.sample(s.normalizer_samples))
         metrics["prefs/labelled"] = float(len(self.dataset))
@@ -109,13 +125,15 @@ class PreferenceLearningHook:
     def _query_and_fit(self, frames: int) -> dict[str, float]:
         s = self.schedule
         candidates = sample_pairs(self.segments, s.candidates)
-        m = min(s.pairs_per_query, s.queries - len(self.dataset))
+        m = min(s.pairs_per_query, s.queries - self.asked)
         if self.selector is not None and len(self.dataset) > 0:
             chosen = candidates[self.selector(candidates, m)]
         else:  # nothing learned yet: any pairs are as informative as others
             chosen = candidates[:m]
-        answers = self.human.label(chosen)
-        self.dataset.append(chosen, answers["label"], self.human.name, skipped=answers["skipped"])
+        self.dataset.extend(self.human.answer(chosen))
+        self.asked += m
+        if len(self.dataset) == 0 or bool(self.dataset.skipped.all()):
+            return {}  # no usable answer yet (people labelling asynchronously)
         pairs, labels = self.dataset.trainable()
         if s.model == "expectation":
             pairs = with_log_t_hat(self.dynamics, pairs)
@@ -130,11 +148,12 @@ class PreferenceLearningHook:
         data = self.dataset
         return {
             "next_query": self.next_query,
+            "asked": self.asked,
             "dynamics": self.dynamics.state_dict() if self.dynamics else None,
             "dyn_opt": self.dyn_opt.state_dict() if self.dyn_opt else None,
             "reward": self.reward.state_dict() if self.reward else None,
             "normalizer": self.shaping.normalizer.state_dict(),
-            "human_rng": self.human._rng.get_state(),
+            "labeler": self.human.state_dict(),
             "dataset": None if data.pairs is None else {
                 "pairs": data.pairs, "labels": data.labels, "skipped": data.skipped,
                 "annotator_ids": data.annotator_ids, "times": data.times,
@@ -149,7 +168,8 @@ class PreferenceLearningHook:
         if self.reward is not None:
             self.reward.load_state_dict(state["reward"])
         self.shaping.normalizer.load_state_dict(state["normalizer"])
-        self.human._rng.set_state(state["human_rng"])
+        self.human.load_state_dict(state["labeler"])
         if state["dataset"] is not None:
             for key, value in state["dataset"].items():
                 setattr(self.dataset, key, list(value) if key == "annotators" else value)
+        self.asked = state["asked"]

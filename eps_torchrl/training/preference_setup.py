@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torchrl.data import TensorDictReplayBuffer
 
 from eps_torchrl.envs.layout import Layout
@@ -15,15 +15,20 @@ from eps_torchrl.humans import SyntheticHuman, make_human
 from eps_torchrl.modules import GaussianDynamics, SurrogateReward
 from eps_torchrl.preferences import make_selector, sample_pairs
 from eps_torchrl.preferences.models import preference_accuracy
-from eps_torchrl.training.preference_hook import PreferenceLearningHook, PreferenceSchedule
+from eps_torchrl.training.preference_hook import Labeler, PreferenceLearningHook, PreferenceSchedule
 from eps_torchrl.training.run import make_replay_buffer
 from eps_torchrl.transforms import ReshapedReward, ensemble_mean
 
 
 @dataclass
 class PreferenceParts:
-    """The human, the learners, the reshaping buffer and the loop hook of one run."""
+    """Who answers, the human the measures use, the learners, the reshaping buffer and the hook.
 
+    ``human`` is the synthetic human of the measures (explicability, held-out accuracy): the
+    labeler itself when she is synthetic, the domain's default human when people label.
+    """
+
+    labeler: Labeler
     human: SyntheticHuman
     dynamics: GaussianDynamics | None
     reward: SurrogateReward | None
@@ -31,9 +36,38 @@ class PreferenceParts:
     buffer: TensorDictReplayBuffer
     hook: PreferenceLearningHook
 
+    def close(self) -> None:
+        """Stops a labelling service the run started (nothing to do for synthetic humans)."""
+        close = getattr(self.labeler, "close", None)
+        if close is not None:
+            close()
+
+
+WEB_KINDS = ("web", "web_async")
+
 
 def labeler_settings(cfg: DictConfig) -> dict[str, Any]:
-    return {k: v for k, v in cfg.human.items() if k != "kind"}
+    return {k: v for k, v in cfg.human.items() if k not in ("kind", "web")}
+
+
+def measuring_kind(cfg: DictConfig) -> str:
+    """The synthetic human the measures use: the labeler's kind, or ``default`` for people."""
+    return "default" if cfg.human.kind in WEB_KINDS else cfg.human.kind
+
+
+def make_labeler(cfg: DictConfig, layout: Layout, human: SyntheticHuman) -> Labeler:
+    """``human`` itself, or (``human=web``/``web_async``) the people behind a started service."""
+    if cfg.human.kind not in WEB_KINDS:
+        return human
+    from eps_torchrl.labelling import domain_png, navigation_clips, start_web_labeler
+
+    web, run_dir = cfg.human.web, Path(cfg.run_dir)
+    return start_web_labeler(
+        web.db or run_dir / "labels.sqlite", domain_png(layout),
+        lambda pairs: navigation_clips(pairs, layout.size), wait=cfg.human.kind == "web",
+        timeout_s=web.timeout_s, host=web.host, port=web.port, token=web.token,
+        answers_per_pair=web.answers_per_pair,
+        domain=OmegaConf.to_container(cfg.domain, resolve=True), info_path=run_dir / "labelling.json")
 
 
 def build_preference_parts(cfg: DictConfig, layout: Layout, task_weight: float) -> PreferenceParts:
@@ -43,7 +77,7 @@ def build_preference_parts(cfg: DictConfig, layout: Layout, task_weight: float) 
     """
     p = cfg.preferences
     obs_range = (0.0, float(layout.size))
-    human = make_human(layout, cfg.human.kind, seed=cfg.seed, **labeler_settings(cfg))
+    human = make_human(layout, measuring_kind(cfg), seed=cfg.seed, **labeler_settings(cfg))
     dynamics = reward = None
     if cfg.oracle:  # the exact u_H: nothing to learn
         surrogate = lambda obs, act: human.oracle_surrogate(obs, act, samples=16)  # noqa: E731
@@ -60,9 +94,10 @@ def build_preference_parts(cfg: DictConfig, layout: Layout, task_weight: float) 
         dynamics_steps=p.dynamics_steps, reward_epochs=p.reward_epochs, reward_lr=p.reward_lr,
         normalizer_samples=p.normalizer_samples, model=p.model,
     )
-    hook = PreferenceLearningHook(buffer, shaping, human, schedule, dynamics, reward)
+    labeler = make_labeler(cfg, layout, human) if not cfg.oracle else human
+    hook = PreferenceLearningHook(buffer, shaping, labeler, schedule, dynamics, reward)
     hook.selector = make_selector(p.selector, hook.logits, seed=cfg.seed)
-    return PreferenceParts(human, dynamics, reward, shaping, buffer, hook)
+    return PreferenceParts(labeler, human, dynamics, reward, shaping, buffer, hook)
 
 
 def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout,
@@ -70,11 +105,14 @@ def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout,
     """Saves the answers and measures the model on 1,000 fresh pairs and a fresh copy of her."""
     hook = parts.hook
     extra: dict[str, Any] = {"lam": cfg.lam, "human": cfg.human.kind, "oracle": cfg.oracle,
-                             "queries": len(hook.dataset), "preference_accuracy": None}
-    if parts.reward is not None and len(hook.dataset):
+                             "queries": len(hook.dataset), "preference_accuracy": None,
+                             "measured_with": parts.human.name}
+    if len(hook.dataset):
         hook.dataset.save(run_dir / "preferences.npz")
+    if parts.reward is not None and len(hook.dataset) and cfg.human.kind not in WEB_KINDS:
+        # Held-out answers need a synthetic human; for people there is no held-out oracle.
         held_out = sample_pairs(hook.segments, 1000)
-        her = make_human(layout, cfg.human.kind, seed=cfg.seed + 10_000, **labeler_settings(cfg))
+        her = make_human(layout, measuring_kind(cfg), seed=cfg.seed + 10_000, **labeler_settings(cfg))
         answers = her.label(held_out)
         keep = ~answers["skipped"]
         with torch.no_grad():

@@ -1,0 +1,295 @@
+"""The label database: pending segment pairs, their clips, and every answer people give.
+
+SQLite in WAL mode with ``synchronous=FULL``: each answer is one transaction committed
+before the service acknowledges it, so a killed service loses nothing it acknowledged, and
+several labellers (threads or processes) can read and write at once. Pair tensors are kept
+as ``.npz`` bytes read without pickle, so the database round-trips a
+:class:`~eps_torchrl.preferences.PreferenceDataset` exactly.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import sqlite3
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from eps_torchrl.preferences.dataset import PAIR_KEYS, PreferenceDataError, PreferenceDataset
+
+FORMAT_VERSION = 1
+# What a person can answer and the label mu(1) each becomes (NaN: "can't tell", kept as skipped).
+CHOICES = {"left": 1.0, "right": 0.0, "equal": 0.5, "cant_tell": math.nan}
+MAX_ANNOTATOR_LENGTH = 64
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS pairs (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    created REAL NOT NULL,
+    source TEXT NOT NULL,
+    clips TEXT NOT NULL,
+    tensors BLOB NOT NULL
+);
+CREATE TABLE IF NOT EXISTS answers (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    pair_id INTEGER NOT NULL REFERENCES pairs(id),
+    annotator TEXT NOT NULL,
+    choice TEXT NOT NULL,
+    created REAL NOT NULL,
+    UNIQUE (pair_id, annotator)
+);
+"""
+
+
+class LabelError(ValueError):
+    """A request the store refuses; ``status`` is the HTTP code the service answers with."""
+
+    def __init__(self, message: str, status: int = 400) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+@dataclass(frozen=True)
+class Answer:
+    """One stored answer (``id`` grows with every answer, so it is a cursor)."""
+
+    id: int
+    pair_id: int
+    annotator: str
+    choice: str
+    created: float
+
+    @property
+    def label(self) -> float:
+        return CHOICES[self.choice]
+
+
+def _key_name(key: str | tuple[str, ...]) -> str:
+    return ".".join(key) if isinstance(key, tuple) else key
+
+
+def _pair_to_bytes(pair: TensorDictBase) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **{_key_name(k): pair.get(k).detach().cpu().to(torch.float32).numpy()
+                     for k in PAIR_KEYS})
+    return buf.getvalue()
+
+
+def _pair_from_bytes(blob: bytes) -> dict[Any, torch.Tensor]:
+    with np.load(io.BytesIO(blob), allow_pickle=False) as data:
+        return {tuple(n.split(".")) if "." in n else n: torch.from_numpy(data[n]) for n in data.files}
+
+
+def check_annotator(annotator: Any) -> str:
+    """A labeller's name: a non-empty string of at most 64 printable characters."""
+    if not isinstance(annotator, str) or not annotator.strip():
+        raise LabelError(f"annotator={annotator!r} is not allowed; allowed: a non-empty name")
+    if len(annotator) > MAX_ANNOTATOR_LENGTH or not annotator.isprintable():
+        raise LabelError(f"annotator={annotator[:80]!r} is not allowed; allowed: up to "
+                         f"{MAX_ANNOTATOR_LENGTH} printable characters")
+    return annotator.strip()
+
+
+class LabelStore:
+    """Pending pairs and answers in one SQLite file (created on first use).
+
+    Args:
+        path: the database file.
+        answers_per_pair: how many different people should answer each pair before it
+            stops being offered (1: share the work; more: measure agreement).
+    """
+
+    def __init__(self, path: str | Path, answers_per_pair: int = 1) -> None:
+        if answers_per_pair < 1:
+            raise ValueError(f"answers_per_pair={answers_per_pair} must be >= 1")
+        self.path = Path(path)
+        self.answers_per_pair = answers_per_pair
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self._connect() as db:
+            db.executescript(SCHEMA)
+            found = db.execute("SELECT value FROM meta WHERE key='format_version'").fetchone()
+            if found is None:
+                db.execute("INSERT INTO meta VALUES ('format_version', ?)", (str(FORMAT_VERSION),))
+            elif int(found[0]) > FORMAT_VERSION:
+                raise LabelError(f"label database {str(self.path)!r} has format version {found[0]}, "
+                                 f"newer than this library's {FORMAT_VERSION}; upgrade eps_torchrl")
+
+    @contextmanager
+    def _connect(self) -> Iterator[sqlite3.Connection]:
+        # One short-lived connection per operation: safe across the server's threads and
+        # across processes; WAL lets readers and one writer proceed together.
+        db = sqlite3.connect(self.path, timeout=30.0, isolation_level=None)
+        try:
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA synchronous=FULL")
+            db.execute("PRAGMA foreign_keys=ON")
+            yield db
+        finally:
+            db.close()
+
+    # ------------------------------------------------------------------ metadata
+    def set_meta(self, key: str, value: Any) -> None:
+        with self._connect() as db:
+            db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value)))
+
+    def meta(self, key: str, default: Any = None) -> Any:
+        with self._connect() as db:
+            row = db.execute("SELECT value FROM meta WHERE key=?", (key,)).fetchone()
+        return default if row is None else json.loads(row[0])
+
+    # ------------------------------------------------------------------ pairs
+    def add_pairs(self, pairs: TensorDictBase, clips: Sequence[dict[str, Any]],
+                  source: str = "recipe") -> list[int]:
+        """Stores pairs ``[n, 2, k]`` with one clip description per pair; returns their ids."""
+        if pairs.ndim != 3 or pairs.shape[1] != 2:
+            raise PreferenceDataError(f"pairs must be shaped [n, 2, k], got {list(pairs.shape)}")
+        missing = [_key_name(k) for k in PAIR_KEYS if k not in pairs.keys(include_nested=True)]
+        if missing:
+            raise PreferenceDataError(f"pairs lack key(s) {missing}")
+        if len(clips) != pairs.shape[0]:
+            raise PreferenceDataError(f"{len(clips)} clips for {pairs.shape[0]} pairs")
+        length = self.meta("segment_length")
+        if length is not None and pairs.shape[2] != length:
+            raise PreferenceDataError(
+                f"segments of length {pairs.shape[2]} cannot join a database of length {length}")
+        now = time.time()
+        rows = [(now, source, json.dumps(clip), _pair_to_bytes(pairs[i])) for i, clip in enumerate(clips)]
+        with self._connect() as db:
+            db.execute("BEGIN IMMEDIATE")
+            if length is None:
+                db.execute("INSERT OR REPLACE INTO meta VALUES ('segment_length', ?)",
+                           (json.dumps(int(pairs.shape[2])),))
+            first = db.execute("SELECT COALESCE(MAX(id), 0) FROM pairs").fetchone()[0] + 1
+            db.executemany("INSERT INTO pairs (created, source, clips, tensors) VALUES (?, ?, ?, ?)", rows)
+            db.execute("COMMIT")
+        return list(range(first, first + len(rows)))
+
+    def pair_tensors(self, ids: Sequence[int]) -> TensorDict:
+        """The stored pairs ``[len(ids), 2, k]`` in the order of ``ids``."""
+        with self._connect() as db:
+            found = {i: blob for i, blob in db.execute(
+                f"SELECT id, tensors FROM pairs WHERE id IN ({','.join('?' * len(ids))})", list(ids))}
+        missing = [i for i in ids if i not in found]
+        if missing:
+            raise LabelError(f"unknown pair id(s) {missing[:5]}", status=404)
+        items = [_pair_from_bytes(found[i]) for i in ids]
+        k = int(self.meta("segment_length"))
+        out = TensorDict({}, batch_size=[len(ids), 2, k])
+        for key in PAIR_KEYS:
+            out.set(key, torch.stack([item[key] for item in items]))
+        return out
+
+    def next_pair(self, annotator: str) -> dict[str, Any] | None:
+        """The oldest pair this person has not answered that still needs answers, with its clips."""
+        annotator = check_annotator(annotator)
+        with self._connect() as db:
+            row = db.execute(
+                """SELECT p.id, p.clips FROM pairs p
+                   WHERE NOT EXISTS (SELECT 1 FROM answers a WHERE a.pair_id = p.id AND a.annotator = ?)
+                     AND (SELECT COUNT(*) FROM answers a WHERE a.pair_id = p.id) < ?
+                   ORDER BY p.id LIMIT 1""", (annotator, self.answers_per_pair)).fetchone()
+        if row is None:
+            return None
+        return {"id": row[0], **json.loads(row[1])}
+
+    def progress(self, annotator: str | None = None) -> dict[str, int]:
+        """Pairs in all, pairs that still need answers, and answers in all / by ``annotator``."""
+        with self._connect() as db:
+            total = db.execute("SELECT COUNT(*) FROM pairs").fetchone()[0]
+            open_pairs = db.execute(
+                """SELECT COUNT(*) FROM pairs p WHERE
+                   (SELECT COUNT(*) FROM answers a WHERE a.pair_id = p.id) < ?""",
+                (self.answers_per_pair,)).fetchone()[0]
+            answers = db.execute("SELECT COUNT(*) FROM answers").fetchone()[0]
+            mine = 0 if annotator is None else db.execute(
+                "SELECT COUNT(*) FROM answers WHERE annotator = ?", (annotator,)).fetchone()[0]
+        return {"pairs": total, "open": open_pairs, "answers": answers, "mine": mine}
+
+    # ------------------------------------------------------------------ answers
+    def answer(self, pair_id: Any, annotator: Any, choice: Any) -> Answer:
+        """Records one answer in its own transaction; refuses anything invalid, writing nothing."""
+        if choice not in CHOICES:
+            raise LabelError(f"choice={str(choice)[:40]!r} is not allowed; allowed: {list(CHOICES)}")
+        annotator = check_annotator(annotator)
+        if isinstance(pair_id, bool) or not isinstance(pair_id, int):
+            raise LabelError(f"pair_id={str(pair_id)[:40]!r} is not allowed; allowed: an integer pair id")
+        now = time.time()
+        with self._connect() as db:
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                if db.execute("SELECT 1 FROM pairs WHERE id=?", (pair_id,)).fetchone() is None:
+                    raise LabelError(f"pair {pair_id} does not exist", status=404)
+                try:
+                    cur = db.execute(
+                        "INSERT INTO answers (pair_id, annotator, choice, created) VALUES (?, ?, ?, ?)",
+                        (pair_id, annotator, choice, now))
+                except sqlite3.IntegrityError as err:
+                    raise LabelError(f"{annotator!r} has already answered pair {pair_id}",
+                                     status=409) from err
+                db.execute("COMMIT")
+            except BaseException:
+                db.execute("ROLLBACK")
+                raise
+        return Answer(int(cur.lastrowid), pair_id, annotator, choice, now)
+
+    def answers(self, after: int = 0, pair_ids: Sequence[int] | None = None) -> list[Answer]:
+        """Answers with ``id > after`` (optionally only for ``pair_ids``), oldest first."""
+        query, args = "SELECT id, pair_id, annotator, choice, created FROM answers WHERE id > ?", [after]
+        if pair_ids is not None:
+            query += f" AND pair_id IN ({','.join('?' * len(pair_ids))})"
+            args += list(pair_ids)
+        with self._connect() as db:
+            rows = db.execute(query + " ORDER BY id", args).fetchall()
+        return [Answer(*row) for row in rows]
+
+    # ------------------------------------------------------------------ datasets
+    def to_dataset(self, answers: Sequence[Answer] | None = None) -> PreferenceDataset:
+        """A PreferenceDataset of ``answers`` (default: all), one row per answer, in answer order."""
+        answers = self.answers() if answers is None else list(answers)
+        dataset = PreferenceDataset(self.meta("segment_length"))
+        append_answers(dataset, self.pair_tensors([a.pair_id for a in answers]) if answers else None,
+                       answers)
+        return dataset
+
+    def import_dataset(self, dataset: PreferenceDataset, clips: Sequence[dict[str, Any]],
+                       with_answers: bool = True, source: str = "import") -> list[int]:
+        """Adds a dataset's pairs (and, by default, its answers with their annotators and times)."""
+        if dataset.pairs is None:
+            raise PreferenceDataError("the dataset is empty")
+        ids = self.add_pairs(dataset.pairs, clips, source=source)
+        if with_answers:
+            with self._connect() as db:
+                db.execute("BEGIN IMMEDIATE")
+                for row, pair_id in enumerate(ids):
+                    choice = _choice_of(float(dataset.labels[row]), bool(dataset.skipped[row]))
+                    db.execute("INSERT INTO answers (pair_id, annotator, choice, created) VALUES (?, ?, ?, ?)",
+                               (pair_id, dataset.annotator_of(row), choice, float(dataset.times[row])))
+                db.execute("COMMIT")
+        return ids
+
+
+def _choice_of(label: float, skipped: bool) -> str:
+    if skipped:
+        return "cant_tell"
+    for choice, value in CHOICES.items():
+        if value == label:
+            return choice
+    raise PreferenceDataError(f"label {label} has no button; allowed: 1, 0, 0.5 or skipped")
+
+
+def append_answers(dataset: PreferenceDataset, pairs: TensorDictBase | None,
+                   answers: Sequence[Answer]) -> None:
+    """Appends ``answers`` (row ``i`` answers ``pairs[i]``) keeping each one's annotator and time."""
+    for i, a in enumerate(answers):
+        label = torch.tensor([a.label])
+        dataset.append(pairs[i:i + 1], label, a.annotator, skipped=torch.isnan(label), when=a.created)

@@ -1,0 +1,297 @@
+"""The labelling service: store, API refusals, surviving a kill, import/export, human=web."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+import torch
+
+from eps_torchrl.labelling import LabelError, LabellingServer, LabelStore, WebLabeler, navigation_clips
+from eps_torchrl.preferences import PreferenceDataset
+
+
+def some_pairs(n: int = 4, k: int = 5, seed: int = 0):
+    from eps_torchrl.envs import make_navigation
+
+    env = make_navigation("d1", batch_size=2 * n, seed=seed)
+    torch.manual_seed(seed)  # the random actions
+    return env.rollout(k, break_when_any_done=False).reshape(n, 2, k)
+
+
+def filled_store(path: Path, n: int = 4, **kwargs) -> LabelStore:
+    store = LabelStore(path, **kwargs)
+    pairs = some_pairs(n)
+    store.add_pairs(pairs, navigation_clips(pairs, 7))
+    return store
+
+
+def request(url: str, body: bytes | dict | None = None, headers: dict | None = None):
+    """(status, decoded JSON) of a GET, or of a POST when ``body`` is given."""
+    data = json.dumps(body).encode() if isinstance(body, dict) else body
+    req = urllib.request.Request(url, data=data, headers=headers or {},
+                                 method="POST" if data is not None else "GET")
+    try:
+        with urllib.request.urlopen(req, timeout=10) as reply:
+            return reply.status, json.loads(reply.read())
+    except urllib.error.HTTPError as err:
+        return err.code, json.loads(err.read())
+
+
+# ---------------------------------------------------------------------- the store
+def test_store_offers_each_pair_once_and_records_who_and_when(tmp_path: Path) -> None:
+    store = filled_store(tmp_path / "labels.sqlite")
+    first = store.next_pair("alice")
+    assert first["id"] == 1 and first["left"]["kind"] == "path" and len(first["left"]["points"]) == 6
+    store.answer(1, "alice", "left")
+    assert store.next_pair("bob")["id"] == 2  # answered pairs leave everyone's queue
+    store.answer(2, "bob", "cant_tell")
+    assert store.progress("alice") == {"pairs": 4, "open": 2, "answers": 2, "mine": 1}
+    dataset = store.to_dataset()
+    assert dataset.annotators == ["alice", "bob"]
+    assert dataset.labels[0] == 1.0 and math.isnan(dataset.labels[1]) and bool(dataset.skipped[1])
+    assert torch.equal(dataset.pairs["observation"][0], some_pairs()["observation"][0])
+
+
+def test_store_refuses_bad_answers_and_writes_nothing(tmp_path: Path) -> None:
+    store = filled_store(tmp_path / "labels.sqlite", n=2)
+    store.answer(1, "alice", "right")
+    for args, status, message in [((9, "alice", "left"), 404, "pair 9 does not exist"),
+                                  ((1, "alice", "left"), 409, "already answered"),
+                                  ((2, "alice", "up"), 400, "choice='up' is not allowed"),
+                                  ((2, "", "left"), 400, "annotator=''"),
+                                  (("2", "alice", "left"), 400, "pair_id='2'")]:
+        with pytest.raises(LabelError, match=message) as err:
+            store.answer(*args)
+        assert err.value.status == status
+    assert len(store.answers()) == 1
+
+
+def test_several_people_per_pair_when_asked(tmp_path: Path) -> None:
+    store = filled_store(tmp_path / "labels.sqlite", n=1, answers_per_pair=2)
+    store.answer(1, "alice", "left")
+    assert store.next_pair("alice") is None and store.next_pair("bob")["id"] == 1
+    store.answer(1, "bob", "equal")
+    assert store.next_pair("carol") is None
+
+
+def test_dataset_import_then_export_is_identical(tmp_path: Path) -> None:
+    dataset = PreferenceDataset()
+    dataset.append(some_pairs(), torch.tensor([1.0, 0.0, 0.5, float("nan")]), "alice", when=100.0)
+    dataset.append(some_pairs(seed=1), torch.ones(4), "bob", when=torch.arange(4.0) + 200)
+    store = LabelStore(tmp_path / "labels.sqlite")
+    store.import_dataset(dataset, navigation_clips(dataset.pairs, 7))
+    assert store.to_dataset().equals(dataset)
+    assert store.progress()["open"] == 0
+
+
+def test_cli_import_export_round_trip_and_errors(tmp_path: Path) -> None:
+    dataset = PreferenceDataset()
+    dataset.append(some_pairs(), torch.tensor([1.0, 0.0, 0.5, 1.0]), "alice", when=5.0)
+    dataset.save(tmp_path / "in.npz")
+    cli = [sys.executable, "-m", "eps_torchrl.labelling"]
+    db = tmp_path / "labels.sqlite"
+    done = subprocess.run([*cli, "import", "--db", db, "--dataset", tmp_path / "in.npz", "--domain", "d1"],
+                          capture_output=True, text=True, check=True)
+    assert "imported 4 pairs" in done.stdout
+    subprocess.run([*cli, "export", "--db", db, "--out", tmp_path / "out.npz"], check=True,
+                   capture_output=True)
+    assert PreferenceDataset.load(tmp_path / "out.npz").equals(dataset)
+    missing = subprocess.run([*cli, "export", "--db", tmp_path / "none.sqlite", "--out", tmp_path / "x.npz"],
+                             capture_output=True, text=True)
+    assert missing.returncode == 2 and "does not exist" in missing.stderr
+    assert not (tmp_path / "none.sqlite").exists() and not (tmp_path / "x.npz").exists()
+
+
+# ---------------------------------------------------------------------- the API
+@pytest.fixture
+def service(tmp_path: Path):
+    store = filled_store(tmp_path / "labels.sqlite", n=3)
+    server = LabellingServer(store, background=b"png", port=0, token="secret").start()
+    yield server
+    server.stop()
+
+
+def api(server: LabellingServer, route: str) -> str:
+    host, port = server.httpd.server_address[:2]
+    return f"http://{host}:{port}{route}"
+
+
+def test_pages_clips_and_answers_through_the_api(service: LabellingServer) -> None:
+    assert service.url.startswith("http://127.0.0.1:") and "token=secret" in service.url
+    with urllib.request.urlopen(service.url, timeout=10) as page:
+        text = page.read().decode()
+    assert "behaving the way\nyou expected" in text  # the expectation question
+    status, body = request(api(service, "/api/next?token=secret&who=ann"))
+    assert status == 200 and body["pair"]["id"] == 1 and body["progress"]["open"] == 3
+    status, body = request(api(service, "/api/answer?token=secret"),
+                           {"pair_id": 1, "who": "ann", "choice": "equal"})
+    assert status == 200 and body["progress"] == {"pairs": 3, "open": 2, "answers": 1, "mine": 1}
+    status, _ = request(api(service, "/api/answer"), {"pair_id": 2, "who": "ann", "choice": "left"},
+                        headers={"X-Label-Token": "secret"})
+    assert status == 200
+    assert [a.choice for a in service.store.answers()] == ["equal", "left"]
+
+
+@pytest.mark.parametrize("route, body, status, message", [
+    ("/api/answer?token=wrong", {"pair_id": 1, "who": "ann", "choice": "left"}, 403, "token"),
+    ("/api/answer", {"pair_id": 1, "who": "ann", "choice": "left"}, 403, "token"),
+    ("/api/answer?token=secret", {"pair_id": 99, "who": "ann", "choice": "left"}, 404, "pair 99"),
+    ("/api/answer?token=secret", {"pair_id": 1, "who": "ann", "choice": "up"}, 400, "choice='up'"),
+    ("/api/answer?token=secret", {"pair_id": 1, "who": "ann"}, 400, "send exactly"),
+    ("/api/answer?token=secret", {"pair_id": 1, "who": "ann", "choice": "left", "x": 1}, 400, "exactly"),
+    ("/api/answer?token=secret", b"{not json", 400, "not JSON"),
+    ("/api/answer?token=secret", b"x" * 5000, 413, "5000 bytes"),
+    ("/api/unknown?token=secret", {}, 404, "no endpoint"),
+])
+def test_bad_requests_get_a_4xx_and_write_nothing(service, route, body, status, message) -> None:
+    got, reply = request(api(service, route), body)
+    assert got == status and message in reply["error"]
+    assert service.store.answers() == []
+
+
+def test_a_second_answer_by_the_same_person_is_refused(service: LabellingServer) -> None:
+    answer = {"pair_id": 1, "who": "ann", "choice": "left"}
+    assert request(api(service, "/api/answer?token=secret"), answer)[0] == 200
+    status, reply = request(api(service, "/api/answer?token=secret"), {**answer, "choice": "right"})
+    assert status == 409 and "already answered" in reply["error"]
+    assert [a.choice for a in service.store.answers()] == ["left"]
+
+
+def test_every_page_needs_the_token(service: LabellingServer) -> None:
+    for route in ("/instructions", "/label", "/label.js", "/domain.png", "/api/next?who=a"):
+        assert request(api(service, route))[0] == 403
+
+
+# ---------------------------------------------------------------------- surviving a kill
+def test_killed_service_keeps_every_acknowledged_answer(tmp_path: Path) -> None:
+    db = tmp_path / "labels.sqlite"
+    filled_store(db, n=400)
+
+    def start() -> tuple[subprocess.Popen, str]:
+        proc = subprocess.Popen([sys.executable, "-m", "eps_torchrl.labelling", "serve", "--db", str(db),
+                                 "--port", "0", "--token", "t"], stdout=subprocess.PIPE, text=True)
+        url = proc.stdout.readline().split("open ")[1].strip()
+        return proc, url.split("/instructions")[0]
+
+    proc, base = start()
+    acknowledged: list[int] = []
+
+    def label() -> None:  # three people answering as fast as they can
+        def person(who: str, ids: range) -> None:
+            for pair_id in ids:
+                try:
+                    status, _ = request(f"{base}/api/answer?token=t",
+                                        {"pair_id": pair_id, "who": who, "choice": "left"})
+                except OSError:
+                    return  # the service died mid-request: this answer was never acknowledged
+                if status == 200:
+                    acknowledged.append(pair_id)
+        people = [threading.Thread(target=person, args=(f"p{i}", range(1 + i, 401, 3))) for i in range(3)]
+        for t in people:
+            t.start()
+        for t in people:
+            t.join()
+
+    labelling = threading.Thread(target=label)
+    labelling.start()
+    while len(acknowledged) < 30:
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    labelling.join()
+    proc.wait()
+    assert 30 <= len(acknowledged) < 400
+    proc, base = start()  # restart on the same database
+    try:
+        status, progress = request(f"{base}/api/progress?token=t")
+        stored = {a.pair_id for a in LabelStore(db).answers()}
+        assert set(acknowledged) <= stored and status == 200 and progress["answers"] == len(stored)
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+# ---------------------------------------------------------------------- in the loop
+def answer_like_a_person(info: Path, who: str, stop: threading.Event) -> None:
+    """Polls the service a recipe started and answers every pair: 'left' if its path is longer."""
+    while not info.exists() and not stop.is_set():
+        time.sleep(0.05)
+    while not stop.is_set():
+        url = json.loads(info.read_text())["url"]
+        base, token = url.split("/instructions")[0], json.loads(info.read_text())["token"]
+        try:
+            status, body = request(f"{base}/api/next?token={token}&who={who}")
+        except OSError:
+            return  # the run finished and stopped its service
+        pair = body.get("pair")
+        if pair is None:
+            time.sleep(0.05)
+            continue
+        length = {s: sum(math.dist(p, q) for p, q in zip(pair[s]["points"], pair[s]["points"][1:]))
+                  for s in ("left", "right")}
+        request(f"{base}/api/answer?token={token}",
+                {"pair_id": pair["id"], "who": who, "choice": "left" if length["left"] > length["right"]
+                 else "right"})
+
+
+@pytest.mark.parametrize("kind", ["web", "web_async"])
+def test_human_web_trains_on_answers_given_through_the_service(tmp_path: Path, kind: str) -> None:
+    from test_eps_recipe import config, eps
+
+    stop = threading.Event()
+    person = threading.Thread(target=answer_like_a_person,
+                              args=(tmp_path / "labelling.json", "ann", stop), daemon=True)
+    person.start()
+    try:
+        result = eps.train_eps(config(tmp_path, f"human={kind}", "human.web.port=0",
+                                      "human.web.timeout_s=60"))
+    finally:
+        stop.set()
+        person.join(timeout=10)
+    data = PreferenceDataset.load(tmp_path / "preferences.npz")
+    assert result["human"] == kind and result["measured_with"] == "d1-default"
+    assert data.annotators == ["ann"] and result["preference_accuracy"] is None
+    store = LabelStore(tmp_path / "labels.sqlite")
+    assert store.progress()["pairs"] == 40  # the query budget, all sent to the service
+    if kind == "web":  # waited for every round: every pair answered and trained on
+        assert len(data) == 40
+    else:  # trained on: answers that came in time are in, none twice
+        assert 0 < len(data) <= 40
+    assert len({float(t) for t in data.times}) == len(data)  # each answer kept its own time
+
+
+def test_web_labeler_times_out_and_collects_late_answers_next_round(tmp_path: Path) -> None:
+    store = LabelStore(tmp_path / "labels.sqlite")
+    lines: list[str] = []
+    labeler = WebLabeler(store, lambda p: navigation_clips(p, 7), wait=True, timeout_s=0.2,
+                         poll_s=0.05, announce=lines.append)
+    first = labeler.answer(some_pairs(2))
+    assert len(first) == 0 and "timeout: 0 of 2" in lines[-1]
+    store.answer(1, "ann", "left")  # a late answer to round one
+    threading.Timer(0.1, lambda: [store.answer(i, "ann", "right") for i in (2, 3, 4)]).start()
+    second = labeler.answer(some_pairs(2, seed=1))
+    assert len(second) == 4 and second.labels.tolist() == [1.0, 0.0, 0.0, 0.0]
+    assert labeler.state_dict() == {"cursor": 4}
+
+
+def test_bad_web_settings_are_refused(tmp_path: Path) -> None:
+    from test_eps_recipe import config
+
+    from eps_torchrl.training.config import ConfigError, validate
+
+    for override, message in [("human.web.port=70000", "human.web.port=70000"),
+                              ("human.web.timeout_s=-1", "human.web.timeout_s=-1"),
+                              ("human.kind=robot", "human.kind='robot'")]:
+        with pytest.raises(ConfigError, match=message.replace("(", r"\(")):
+            validate(config(tmp_path, "human=web", override))
+
