@@ -53,9 +53,9 @@ def train_eps(cfg: DictConfig, task_weight: float = TASK_WEIGHT) -> dict:
         eval_env_fn=eval_env_factory(cfg, layout),
         hooks=[parts.hook], config=setup.config,
     )
-    if setup.checkpoint is not None:
-        trainer.resume(setup.checkpoint, must_match=PREFERENCE_RESUME_KEYS)
     try:
+        if setup.checkpoint is not None:
+            trainer.resume(setup.checkpoint, must_match=PREFERENCE_RESUME_KEYS)
         trainer.train()
     finally:
         parts.close()  # stops the labelling service of human=web

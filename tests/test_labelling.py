@@ -231,14 +231,16 @@ def answer_like_a_person(info: Path, who: str, stop: threading.Event) -> None:
         base, token = url.split("/instructions")[0], json.loads(info.read_text())["token"]
         try:
             status, body = request(f"{base}/api/next?token={token}&who={who}")
-        except OSError:
-            return  # the run finished and stopped its service
+        except OSError:  # between runs: no service yet, or a stopped one
+            time.sleep(0.05)
+            continue
         pair = body.get("pair")
         if pair is None:
             time.sleep(0.05)
             continue
-        length = {s: sum(math.dist(p, q) for p, q in zip(pair[s]["points"], pair[s]["points"][1:]))
-                  for s in ("left", "right")}
+        points = {s: pair[s]["points"] for s in ("left", "right")}
+        length = {s: sum(math.dist(p, q) for p, q in zip(pts[:-1], pts[1:], strict=True))
+                  for s, pts in points.items()}
         request(f"{base}/api/answer?token={token}",
                 {"pair_id": pair["id"], "who": who, "choice": "left" if length["left"] > length["right"]
                  else "right"})
@@ -295,3 +297,28 @@ def test_bad_web_settings_are_refused(tmp_path: Path) -> None:
         with pytest.raises(ConfigError, match=message.replace("(", r"\(")):
             validate(config(tmp_path, "human=web", override))
 
+
+
+def test_a_web_run_resumes_on_a_new_token_and_keeps_its_answers(tmp_path: Path) -> None:
+    from test_eps_recipe import config, eps
+
+    from eps_torchrl.training.checkpoint import CheckpointError
+
+    stop = threading.Event()
+    person = threading.Thread(target=answer_like_a_person,
+                              args=(tmp_path / "labelling.json", "ann", stop), daemon=True)
+    person.start()
+    try:
+        eps.train_eps(config(tmp_path, "human=web", "human.web.port=0", "human.web.token=first",
+                             "human.web.timeout_s=60", "frames=300"))
+        last = tmp_path / "checkpoints" / "last.pt"
+        with pytest.raises(CheckpointError, match="human.kind='web' but this run has human.kind='default'"):
+            eps.train_eps(config(tmp_path, f"resume={last}"))
+        result = eps.train_eps(config(tmp_path, "human=web", "human.web.port=0", "human.web.timeout_s=60",
+                                      "human.web.token=second", f"resume={last}"))
+    finally:
+        stop.set()
+        person.join(timeout=10)
+    assert result["frames"] == 600 and result["queries"] == 40
+    assert json.loads((tmp_path / "labelling.json").read_text())["token"] == "second"
+    assert len(LabelStore(tmp_path / "labels.sqlite").answers()) == 40

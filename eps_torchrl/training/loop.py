@@ -220,11 +220,12 @@ class OffPolicyTrainer:
         path = state.get("path", checkpoint if not isinstance(checkpoint, dict) else "<checkpoint>")
         try:
             saved = state["config"]
-            for key in must_match:
-                if saved.get(key) != self.config.get(key):
+            for key in must_match:  # dotted keys reach inside groups: "human.kind"
+                ours, theirs = _lookup(self.config, key), _lookup(saved, key)
+                if theirs != ours:
                     raise CheckpointError(
-                        f"resume={str(path)!r}: checkpoint has {key}={saved.get(key)!r} but this "
-                        f"run has {key}={self.config.get(key)!r}"
+                        f"resume={str(path)!r}: checkpoint has {key}={theirs!r} but this "
+                        f"run has {key}={ours!r}"
                     )
             self.load_state_dict(state)
         except KeyError as err:
@@ -234,3 +235,10 @@ class OffPolicyTrainer:
         path = Path(path or self.run_dir / "learning_curve.json")
         path.write_text(json.dumps(self.history, indent=1))
         return path
+
+
+def _lookup(config: dict, dotted: str) -> Any:
+    value: Any = config
+    for part in dotted.split("."):
+        value = value.get(part) if isinstance(value, dict) else None
+    return value

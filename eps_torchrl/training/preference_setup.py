@@ -121,5 +121,9 @@ def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout,
     return extra
 
 
-PREFERENCE_RESUME_KEYS = ("method", "domain", "seed", "lam", "human", "oracle", "sac", "collect",
-                          "preferences")
+# What a resumed run must share with its checkpoint. The labelling service's address and
+# token (human.web) may change between sittings; who labels may not.
+PREFERENCE_RESUME_KEYS = ("method", "domain", "seed", "lam", "oracle", "sac", "collect", "preferences",
+                          "human.kind", "human.beta", "human.mistake_rate", "human.equal_margin",
+                          "human.skip_threshold", "human.myopic_discount", "human.deterministic",
+                          "human.web.db")
