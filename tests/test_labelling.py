@@ -107,6 +107,9 @@ def test_cli_import_export_round_trip_and_errors(tmp_path: Path) -> None:
     subprocess.run([*cli, "export", "--db", db, "--out", tmp_path / "out.npz"], check=True,
                    capture_output=True)
     assert PreferenceDataset.load(tmp_path / "out.npz").equals(dataset)
+    subprocess.run([*cli, "import", "--db", db, "--dataset", tmp_path / "in.npz", "--domain", "d1",
+                    "--pairs-only"], check=True, capture_output=True)
+    assert LabelStore(db).progress() == {"pairs": 8, "open": 4, "answers": 4, "mine": 0}
     missing = subprocess.run([*cli, "export", "--db", tmp_path / "none.sqlite", "--out", tmp_path / "x.npz"],
                              capture_output=True, text=True)
     assert missing.returncode == 2 and "does not exist" in missing.stderr
