@@ -1,0 +1,52 @@
+"""The DRLHP recipe on a tiny budget: Bradley-Terry ensemble, disagreement queries, no task reward."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from helpers import REPO, load_recipe
+from hydra import compose, initialize_config_dir
+from test_eps_recipe import TINY
+
+from eps_torchrl.preferences import PreferenceDataset
+
+drlhp = load_recipe("drlhp")
+
+
+def config(run_dir: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        return compose("drlhp", overrides=[*TINY, f"run_dir={run_dir}", *overrides])
+
+
+def test_tiny_drlhp_run_learns_a_bradley_terry_ensemble_without_dynamics(tmp_path: Path) -> None:
+    cfg = config(tmp_path)
+    assert cfg.preferences.model == "bradley_terry" and cfg.preferences.selector == "disagreement"
+    result = drlhp.train_drlhp(cfg)
+    assert json.loads((tmp_path / "eval.json").read_text()) == result
+    assert result["method"] == "drlhp" and result["queries"] == 40
+    assert 0.0 <= result["preference_accuracy"] <= 1.0
+    assert len(PreferenceDataset.load(tmp_path / "preferences.npz")) == 40
+    hook = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
+    assert hook["dynamics"] is None  # Bradley-Terry needs no T^_A
+    assert all(v.shape[0] == 3 for k, v in hook["reward"].items() if "weight" in k)  # 3 members stacked
+
+
+def test_drlhp_trains_on_the_learned_reward_alone(tmp_path: Path) -> None:
+    """A sampled batch's reward is lam * u_norm: the task reward does not enter it."""
+    from eps_torchrl.training.config import validate
+    from eps_torchrl.training.preference_setup import build_preference_parts
+
+    cfg = config(tmp_path)
+    layout = validate(cfg)
+    parts = build_preference_parts(cfg, layout, task_weight=drlhp.TASK_WEIGHT)
+    from eps_torchrl.envs import make_navigation
+
+    env = make_navigation(layout, batch_size=4, seed=0)
+    torch.manual_seed(0)
+    parts.buffer.extend(env.rollout(20, break_when_any_done=False).transpose(0, 1))
+    sample = parts.buffer.sample(64)
+    u = parts.shaping.normalizer(parts.shaping.surrogate(sample["observation"], sample["action"]))
+    torch.testing.assert_close(sample["next", "reward"].squeeze(-1), cfg.lam * u.reshape(-1))
+    assert not torch.allclose(sample["next", "reward"], sample["next", "task_reward"])
