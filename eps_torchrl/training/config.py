@@ -141,10 +141,26 @@ class PreferenceRecipeConfig(RecipeConfig):
     preferences: PreferenceConfig = field(default_factory=PreferenceConfig)
 
 
+@dataclass
+class PolicyShapingConfig(RecipeConfig):
+    """Policy shaping: two trained runs combined at every step; nothing is trained."""
+
+    sac_run: str = MISSING  # run folder (or checkpoint) of SAC on r_A: pi_A
+    drlhp_run: str = MISSING  # run folder (or checkpoint) of DRLHP: pi_H
+    human: HumanConfig = field(default_factory=HumanConfig)  # scores explicability
+
+
 def register_schema() -> None:
-    """Stores the schemas as ``recipe_schema`` and ``preference_schema`` for defaults lists."""
+    """Stores ``recipe_schema``, ``preference_schema`` and ``policy_shaping_schema`` for defaults lists."""
     ConfigStore.instance().store(name="recipe_schema", node=RecipeConfig)
     ConfigStore.instance().store(name="preference_schema", node=PreferenceRecipeConfig)
+    ConfigStore.instance().store(name="policy_shaping_schema", node=PolicyShapingConfig)
+
+
+def _schema_of(cfg: DictConfig) -> type:
+    if "lam" in cfg:
+        return PreferenceRecipeConfig
+    return PolicyShapingConfig if "drlhp_run" in cfg else RecipeConfig
 
 
 def _positive(key: str, value: Any, allow_zero: bool = False) -> None:
@@ -170,7 +186,7 @@ def _check_known_keys(cfg: DictConfig, schema: type, prefix: str = "") -> None:
 
 def validate(cfg: DictConfig) -> Layout:
     """Checks keys, ranges and consistency of a composed config; returns the parsed layout."""
-    _check_known_keys(cfg, PreferenceRecipeConfig if "lam" in cfg else RecipeConfig)
+    _check_known_keys(cfg, _schema_of(cfg))
     _positive("frames", cfg.frames)
     _positive("collect.num_envs", cfg.collect.num_envs)
     _positive("collect.frames_per_batch", cfg.collect.frames_per_batch)
@@ -212,6 +228,9 @@ def validate(cfg: DictConfig) -> Layout:
         raise ConfigError(f"logger.backend={cfg.logger.backend!r} is not allowed; allowed: {list(BACKENDS)}")
     if cfg.logger.mode not in WANDB_MODES:
         raise ConfigError(f"logger.mode={cfg.logger.mode!r} is not allowed; allowed: {list(WANDB_MODES)}")
+    if "drlhp_run" in cfg and cfg.human.kind not in ("default", "unbiased"):
+        raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed for policy shaping's measures; "
+                          "allowed: 'default', 'unbiased'")
     if "lam" in cfg:
         if not cfg.lam >= 0:
             raise ConfigError(f"lam={cfg.lam} is not allowed; allowed: lambda >= 0")

@@ -131,12 +131,24 @@ def finish_run(
     ``measure(episodes)`` adds method-specific measures of the evaluation episodes.
     """
     metrics, episodes = trainer.evaluate()
+    trainer.write_history()
+    counts = {"frames": trainer.frames, "updates": trainer.updates,
+              "wall_seconds": round(trainer.wall_seconds, 2)}
+    return write_results(setup, cfg, metrics, episodes, {**counts, **(extra or {})}, measure)
+
+
+def write_results(
+    setup: RunSetup, cfg: DictConfig, metrics: dict[str, float], episodes: TensorDictBase,
+    extra: dict[str, Any], measure: Callable[[TensorDictBase], dict[str, float]] | None = None,
+) -> dict[str, Any]:
+    """Writes a run's eval.json, eval_trajectories.pt and paths.png from its evaluation episodes."""
+    metrics = dict(metrics)
     if measure is not None:
         metrics.update(measure(episodes))
+    counts = {k: extra.pop(k) for k in ("frames", "updates", "wall_seconds") if k in extra}
     result: dict[str, Any] = {
         "method": cfg.method, "domain": setup.layout.name, "seed": cfg.seed,
-        "frames": trainer.frames, "updates": trainer.updates,
-        "wall_seconds": round(trainer.wall_seconds, 2), **metrics, **(extra or {}),
+        **counts, **metrics, **extra,
     }
     run_dir = setup.run_dir
     text = (json.dumps(result, indent=2) + "\n").encode()
@@ -145,10 +157,10 @@ def finish_run(
     title = (f"{cfg.method.upper()} on {setup.layout.name.upper()}: success "
              f"{metrics['success_rate']:.0%}, return {metrics['return_mean']:.1f}")
     save_paths_figure(setup.layout, episode_paths(episodes), run_dir / "paths.png", title=title)
-    trainer.write_history()
     if setup.logger is not None:
+        step = int(result.get("frames", 0))
         for key in ("return_mean", "success_rate", "failure_rate"):
-            setup.logger.log_scalar(f"final/{key}", float(metrics[key]), step=trainer.frames)
+            setup.logger.log_scalar(f"final/{key}", float(metrics[key]), step=step)
         experiment = getattr(setup.logger, "experiment", None)
         if hasattr(experiment, "finish"):
             experiment.finish()

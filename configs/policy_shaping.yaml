@@ -1,0 +1,23 @@
+# Policy shaping: act with pi ∝ pi_A x pi_H, pi_A from a SAC run and pi_H from a DRLHP run on
+# the same domain; evaluates the combination (nothing is trained).
+#   python recipes/policy_shaping.py domain=d1 sac_run=runs/sac/d1/seed0 drlhp_run=runs/drlhp/d1/seed0
+defaults:
+  - policy_shaping_schema
+  - domain: d1
+  - human: default
+  - logger: none
+  - _self_
+
+method: policy_shaping
+seed: 0
+frames: 200
+sac_run: runs/sac/${domain.name}/seed${seed}
+drlhp_run: runs/drlhp/${domain.name}/seed${seed}
+run_dir: runs/${method}/${domain.name}/seed${seed}
+
+hydra:
+  run:
+    dir: ${run_dir}
+  job:
+    chdir: false
+  output_subdir: .hydra

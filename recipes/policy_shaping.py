@@ -1,0 +1,57 @@
+"""Policy shaping (Griffith et al. 2013) on a navigation domain: pi ∝ pi_A x pi_H at every step.
+
+    python recipes/sac.py domain=d3 && python recipes/drlhp.py domain=d3
+    python recipes/policy_shaping.py domain=d3     # sac_run= and drlhp_run= default to those runs
+
+``pi_A`` is the SAC actor (task reward), ``pi_H`` the DRLHP actor (the human's learned taste);
+their pre-squash Gaussians are multiplied (precision-weighted) by
+``eps_torchrl.modules.PolicyShaping``. Nothing is trained: the recipe evaluates the product
+with the same deterministic episodes and measures as every other method. Where the two
+modes disagree (D3) the product lands between them, which is the baseline's expected failure.
+"""
+
+from __future__ import annotations
+
+import time
+
+import hydra
+from omegaconf import DictConfig
+
+from eps_torchrl.evaluation.measures import explicability
+from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
+from eps_torchrl.humans import make_human
+from eps_torchrl.modules import PolicyShaping
+from eps_torchrl.training.config import register_schema
+from eps_torchrl.training.run import eval_env_factory, prepare_run, run_cli, write_results
+from eps_torchrl.training.trained import load_trained_actor
+
+register_schema()
+
+
+def train_policy_shaping(cfg: DictConfig) -> dict:
+    """Loads both actors, evaluates their product, writes eval.json, paths.png and trajectories."""
+    start = time.perf_counter()
+    setup = prepare_run(cfg)
+    layout = setup.layout
+    actor_a = load_trained_actor(cfg.sac_run, layout, key="sac_run")
+    actor_h = load_trained_actor(cfg.drlhp_run, layout, key="drlhp_run")
+    env = eval_env_factory(cfg, layout)(cfg.eval.seed, cfg.eval.episodes)
+    policy = PolicyShaping(actor_a, actor_h, env.action_spec_unbatched)
+    episodes = run_episodes(env, policy, layout.horizon)
+    human = make_human(layout, cfg.human.kind, seed=cfg.seed)
+    extra = {"frames": 0, "updates": 0, "wall_seconds": round(time.perf_counter() - start, 2),
+             "sac_run": str(cfg.sac_run), "drlhp_run": str(cfg.drlhp_run), "human": cfg.human.kind,
+             "measured_with": human.name}
+    return write_results(setup, cfg, episode_metrics(episodes), episodes, extra,
+                         measure=lambda eps: explicability(human, eps))
+
+
+@hydra.main(config_path="../configs", config_name="policy_shaping", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_cli(train_policy_shaping, cfg, lambda r: (
+        f"policy shaping {r['domain']} seed {r['seed']}: return {r['return_mean']:.1f}, "
+        f"success {r['success_rate']:.0%}, explicability {r['explicability']:.1f}"))
+
+
+if __name__ == "__main__":
+    main()
