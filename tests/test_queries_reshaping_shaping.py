@@ -22,6 +22,7 @@ from eps_torchrl.preferences import (
     DisagreementSelector,
     EntropySelector,
     UniformSelector,
+    recent_segment_buffer,
     sample_pairs,
     segment_buffer,
 )
@@ -49,6 +50,25 @@ def test_pairs_are_contiguous_slices_of_single_trajectories() -> None:
     assert torch.equal(pairs["next", "observation"][..., :-1, :], pairs["observation"][..., 1:, :])
     with pytest.raises(ValueError, match="segment_length=0 must be >= 1"):
         segment_buffer(filled_buffer(400), 0)
+
+
+def test_recent_segments_come_from_the_last_frames_only() -> None:
+    torch.manual_seed(0)
+    env = make_navigation("d1", batch_size=8, seed=0, exploring_starts=0.5)
+    recent = recent_segment_buffer(800, 6)
+    collector = Collector(env, None, frames_per_batch=400, total_frames=2000, init_random_frames=2000)
+    batches = list(collector)
+    collector.shutdown()
+    for batch in batches:
+        recent.extend(batch)
+    pairs = sample_pairs(recent, 50)
+    ids = pairs["collector", "traj_ids"]
+    assert (ids == ids[..., :1]).all()  # still inside single trajectories
+    last_two = torch.cat([b["collector", "traj_ids"].reshape(-1) for b in batches[-2:]]).unique()
+    assert torch.isin(ids.unique(), last_two).all()
+    assert not torch.isin(batches[0]["collector", "traj_ids"].unique(), ids.unique()).all()
+    with pytest.raises(ValueError, match="frames=0 must be >= 1"):
+        recent_segment_buffer(0, 6)
 
 
 def test_selectors_pick_what_they_promise() -> None:

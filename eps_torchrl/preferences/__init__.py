@@ -11,11 +11,13 @@ from eps_torchrl.preferences.queries import (
     QuerySelector,
     UniformSelector,
     make_selector,
+    recent_segment_buffer,
     sample_pairs,
     segment_buffer,
 )
 
 __all__ = [
     "DisagreementSelector", "EntropySelector", "PreferenceDataError", "PreferenceDataset",
-    "QuerySelector", "UniformSelector", "make_selector", "sample_pairs", "segment_buffer", "stack_pairs",
+    "QuerySelector", "UniformSelector", "make_selector", "recent_segment_buffer", "sample_pairs",
+    "segment_buffer", "stack_pairs",
 ]

@@ -11,7 +11,7 @@ from typing import Protocol
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
 from torchrl.data.replay_buffers import SliceSampler
 
 TRAJ_KEY = ("collector", "traj_ids")
@@ -23,6 +23,16 @@ def segment_buffer(buffer: ReplayBuffer, segment_length: int) -> TensorDictRepla
         raise ValueError(f"segment_length={segment_length} must be >= 1")
     sampler = SliceSampler(slice_len=segment_length, traj_key=TRAJ_KEY, strict_length=True)
     return TensorDictReplayBuffer(storage=buffer.storage, sampler=sampler,
+                                  batch_size=2 * segment_length)
+
+
+def recent_segment_buffer(frames: int, segment_length: int) -> TensorDictReplayBuffer:
+    """A small buffer of the last ``frames`` collected frames that samples segments like
+    :func:`segment_buffer`: queries about what the agent does now, where it exploits ``u^_H``."""
+    if frames < 1:
+        raise ValueError(f"frames={frames} must be >= 1")
+    sampler = SliceSampler(slice_len=segment_length, traj_key=TRAJ_KEY, strict_length=True)
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(frames, ndim=2), sampler=sampler,
                                   batch_size=2 * segment_length)
 
 

@@ -99,6 +99,7 @@ class PreferenceConfig:
     model: str = "expectation"  # expectation (EPS) | bradley_terry (DRLHP)
     members: int = 1  # reward ensemble size
     selector: str = "entropy"  # uniform | entropy | disagreement
+    recent_frames: int = 0  # > 0: query segments from the last this many frames (0: whole buffer)
 
 
 HUMAN_KINDS = ("default", "unbiased", "web", "web_async")

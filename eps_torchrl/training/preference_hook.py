@@ -16,7 +16,12 @@ from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
 from eps_torchrl.modules.learners import GaussianDynamics, SurrogateReward
 from eps_torchrl.preferences.dataset import PreferenceDataset
 from eps_torchrl.preferences.models import preference_accuracy
-from eps_torchrl.preferences.queries import QuerySelector, sample_pairs, segment_buffer
+from eps_torchrl.preferences.queries import (
+    QuerySelector,
+    recent_segment_buffer,
+    sample_pairs,
+    segment_buffer,
+)
 from eps_torchrl.training.fit import (
     bradley_terry_pair_logits,
     expectation_pair_logits,
@@ -60,10 +65,13 @@ class PreferenceSchedule:
     reward_lr: float = 1e-3
     normalizer_samples: int = 4096
     model: str = "expectation"
+    recent_frames: int = 0  # > 0: candidates come from the last this many frames only
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise ValueError(f"preferences.model={self.model!r} is not allowed; allowed: {list(MODELS)}")
+        if self.recent_frames < 0:
+            raise ValueError(f"preferences.recent_frames={self.recent_frames} must be >= 0")
         for key in ("segment_length", "pairs_per_query", "candidates", "query_every"):
             if getattr(self, key) < 1:
                 raise ValueError(f"preferences.{key}={getattr(self, key)} must be >= 1")
@@ -95,6 +103,8 @@ class PreferenceLearningHook:
         self.asked = len(self.dataset)  # pairs sent to the labeler (people may not have answered)
         self.raw = TensorDictReplayBuffer(storage=buffer.storage, batch_size=256)  # no transform
         self.segments = segment_buffer(buffer, schedule.segment_length)
+        self.recent = (recent_segment_buffer(schedule.recent_frames, schedule.segment_length)
+                       if schedule.recent_frames else None)
         self.dyn_opt = torch.optim.Adam(dynamics.parameters(), lr=1e-3) if dynamics else None
         self.next_query = schedule.start_after
         self.last_accuracy = float("nan")
@@ -106,6 +116,8 @@ class PreferenceLearningHook:
 
     def __call__(self, trainer: Any, batch: TensorDictBase) -> dict[str, float]:
         s, metrics = self.schedule, {}
+        if self.recent is not None:
+            self.recent.extend(batch)
         if self.dynamics is not None and trainer.frames >= s.start_after:
             # Fresh transitions for every gradient step, not one batch reused.
             fresh = self.raw.sample(self.raw.batch_size * s.dynamics_steps)
@@ -124,7 +136,7 @@ class PreferenceLearningHook:
 
     def _query_and_fit(self, frames: int) -> dict[str, float]:
         s = self.schedule
-        candidates = sample_pairs(self.segments, s.candidates)
+        candidates = sample_pairs(self.recent if self.recent is not None else self.segments, s.candidates)
         m = min(s.pairs_per_query, s.queries - self.asked)
         if self.selector is not None and len(self.dataset) > 0:
             chosen = candidates[self.selector(candidates, m)]
@@ -149,6 +161,7 @@ class PreferenceLearningHook:
         return {
             "next_query": self.next_query,
             "asked": self.asked,
+            "recent": self.recent.state_dict() if self.recent is not None else None,
             "dynamics": self.dynamics.state_dict() if self.dynamics else None,
             "dyn_opt": self.dyn_opt.state_dict() if self.dyn_opt else None,
             "reward": self.reward.state_dict() if self.reward else None,
@@ -173,3 +186,5 @@ class PreferenceLearningHook:
             for key, value in state["dataset"].items():
                 setattr(self.dataset, key, list(value) if key == "annotators" else value)
         self.asked = state["asked"]
+        if self.recent is not None:
+            self.recent.load_state_dict(state["recent"])

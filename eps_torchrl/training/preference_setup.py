@@ -92,7 +92,7 @@ def build_preference_parts(cfg: DictConfig, layout: Layout, task_weight: float) 
         segment_length=p.segment_length, queries=p.queries, pairs_per_query=p.pairs_per_query,
         candidates=p.candidates, query_every=p.query_every, start_after=p.start_after,
         dynamics_steps=p.dynamics_steps, reward_epochs=p.reward_epochs, reward_lr=p.reward_lr,
-        normalizer_samples=p.normalizer_samples, model=p.model,
+        normalizer_samples=p.normalizer_samples, model=p.model, recent_frames=p.recent_frames,
     )
     labeler = make_labeler(cfg, layout, human) if not cfg.oracle else human
     hook = PreferenceLearningHook(buffer, shaping, labeler, schedule, dynamics, reward)
