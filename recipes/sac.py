@@ -2,10 +2,13 @@
 
     python recipes/sac.py domain=d1 seed=0 frames=30000 logger=wandb run_dir=runs/sac_d1
     python recipes/sac.py resume=runs/sac_d1/checkpoints/last.pt run_dir=runs/sac_d1
+    python recipes/sac.py domain=d1 world=human method=expected   # the human-expected policy
 
 Steps: batched env -> Collector -> replay buffer -> SACLoss updates; deterministic
 evaluation every ``eval.every`` frames; eval.json, paths.png, eval_trajectories.pt and
-checkpoints in ``run_dir``.
+checkpoints in ``run_dir``. With ``world=human`` SAC learns in the default human's believed
+world (her ``T_H`` as the dynamics): the policy she expects. It is evaluated in the real world
+(eval.json) and in hers (``believed_world``, expected_trajectories.pt, expected_paths.png).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from omegaconf import DictConfig
 from eps_torchrl.training.config import register_schema
 from eps_torchrl.training.loop import OffPolicyTrainer
 from eps_torchrl.training.run import (
+    believed_world_results,
     eval_env_factory,
     finish_run,
     loop_settings,
@@ -50,9 +54,10 @@ def train_sac(cfg: DictConfig) -> dict:
         config=setup.config,
     )
     if setup.checkpoint is not None:
-        trainer.resume(setup.checkpoint, must_match=("method", "domain", "seed", "sac", "collect"))
+        trainer.resume(setup.checkpoint, must_match=("method", "domain", "seed", "world", "sac", "collect"))
     trainer.train()
-    return finish_run(trainer, setup, cfg)
+    extra = believed_world_results(trainer, cfg, layout, setup.run_dir) if cfg.world == "human" else None
+    return finish_run(trainer, setup, cfg, extra)
 
 
 @hydra.main(config_path="../configs", config_name="sac", version_base="1.3")

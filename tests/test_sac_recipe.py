@@ -109,6 +109,7 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["+sac.no_such_key=1"], "sac.no_such_key is not a config key"),
         (["frames=abc"], "frames"),
         (["resume=/nonexistent/last.pt"], "checkpoint file does not exist"),
+        (["world=dream"], "world='dream' is not allowed; allowed: ['agent', 'human']"),
     ],
 )
 def test_bad_input_fails_before_training(tmp_path: Path, args: list[str], message: str) -> None:
@@ -125,3 +126,17 @@ def test_corrupt_checkpoint_is_refused_and_left_alone(tmp_path: Path) -> None:
     assert out.returncode == 2
     assert "checkpoint is corrupt" in out.stderr and len(out.stderr.strip().splitlines()) == 1
     assert bad.read_bytes() == b"not a checkpoint"
+
+
+def test_human_expected_policy_learns_in_her_believed_world(tmp_path: Path) -> None:
+    from eps_torchrl.humans import BeliefMotion
+    from eps_torchrl.training.config import validate
+    from eps_torchrl.training.run import make_training_env
+
+    cfg = config(tmp_path, "world=human", "method=expected")
+    assert isinstance(make_training_env(cfg, validate(cfg)).world.motion, BeliefMotion)
+    result = sac.train_sac(cfg)
+    assert result["method"] == "expected" and result["world"] == "human"
+    assert set(result["believed_world"]) >= {"return_mean", "success_rate"}
+    for name in ("expected_trajectories.pt", "expected_paths.png", "eval_trajectories.pt"):
+        assert (tmp_path / name).is_file(), name

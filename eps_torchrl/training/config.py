@@ -66,6 +66,9 @@ class EvalConfig:
 class RecipeConfig:
     method: str = "sac"
     domain: Any = MISSING  # a layout (configs/domain/*.yaml)
+    # agent: the true dynamics; human: train in the domain's default human's believed world
+    # (T_H as the dynamics: the human-expected policy); evaluation is always in the real world.
+    world: str = "agent"
     seed: int = 0
     frames: int = 30_000
     device: str = "cpu"
@@ -102,6 +105,7 @@ class PreferenceConfig:
     recent_frames: int = 0  # > 0: query segments from the last this many frames (0: whole buffer)
 
 
+WORLDS = ("agent", "human")
 HUMAN_KINDS = ("default", "unbiased", "web", "web_async")
 
 
@@ -188,6 +192,8 @@ def _check_known_keys(cfg: DictConfig, schema: type, prefix: str = "") -> None:
 def validate(cfg: DictConfig) -> Layout:
     """Checks keys, ranges and consistency of a composed config; returns the parsed layout."""
     _check_known_keys(cfg, _schema_of(cfg))
+    if cfg.world not in WORLDS:
+        raise ConfigError(f"world={cfg.world!r} is not allowed; allowed: {list(WORLDS)}")
     _positive("frames", cfg.frames)
     _positive("collect.num_envs", cfg.collect.num_envs)
     _positive("collect.frames_per_batch", cfg.collect.frames_per_batch)

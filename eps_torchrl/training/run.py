@@ -26,9 +26,11 @@ from torchrl.record.loggers import Logger
 
 from eps_torchrl.envs.domains import make_navigation
 from eps_torchrl.envs.layout import Layout, LayoutError
+from eps_torchrl.envs.motion import MotionModel
 from eps_torchrl.envs.navigation import NavigationEnv
 from eps_torchrl.evaluation.plots import save_paths_figure
-from eps_torchrl.evaluation.rollouts import episode_paths
+from eps_torchrl.evaluation.rollouts import episode_metrics, episode_paths, run_episodes
+from eps_torchrl.humans import make_human
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, validate
 from eps_torchrl.training.loggers import make_logger
@@ -73,10 +75,16 @@ def prepare_run(cfg: DictConfig) -> RunSetup:
                     config=config)
 
 
+def believed_motion(layout: Layout) -> MotionModel:
+    """The domain's default human's belief ``T_H`` (``configs/belief/<domain>.yaml``)."""
+    return make_human(layout, "default").belief
+
+
 def make_training_env(cfg: DictConfig, layout: Layout) -> NavigationEnv:
-    """The batched env the collector steps (with the config's exploring starts)."""
-    return make_navigation(layout, batch_size=cfg.collect.num_envs, seed=cfg.seed,
-                           device=cfg.device, exploring_starts=cfg.collect.exploring_starts)
+    """The batched env the collector steps (exploring starts; her believed dynamics if ``world=human``)."""
+    motion = believed_motion(layout) if cfg.world == "human" else None
+    return make_navigation(layout, batch_size=cfg.collect.num_envs, seed=cfg.seed, device=cfg.device,
+                           motion=motion, exploring_starts=cfg.collect.exploring_starts)
 
 
 def eval_env_factory(cfg: DictConfig, layout: Layout) -> Callable[[int, int], NavigationEnv]:
@@ -135,6 +143,22 @@ def finish_run(
     counts = {"frames": trainer.frames, "updates": trainer.updates,
               "wall_seconds": round(trainer.wall_seconds, 2)}
     return write_results(setup, cfg, metrics, episodes, {**counts, **(extra or {})}, measure)
+
+
+def believed_world_results(trainer: OffPolicyTrainer, cfg: DictConfig, layout: Layout,
+                           run_dir: Path) -> dict[str, Any]:
+    """The policy in the human's believed world (what she expects to see), for ``world=human``.
+
+    Writes ``expected_trajectories.pt`` and ``expected_paths.png``; returns the metrics there.
+    """
+    env = make_navigation(layout, batch_size=cfg.eval.episodes, seed=cfg.eval.seed, device=cfg.device,
+                          motion=believed_motion(layout))
+    episodes = run_episodes(env, trainer.policy, layout.horizon)
+    metrics = episode_metrics(episodes)
+    save_eval_trajectories(episodes, run_dir / "expected_trajectories.pt")
+    save_paths_figure(layout, episode_paths(episodes), run_dir / "expected_paths.png",
+                      title=f"Expected by her on {layout.name.upper()}", colour="tab:purple")
+    return {"world": cfg.world, "believed_world": metrics}
 
 
 def write_results(

@@ -25,7 +25,7 @@ def load_trained_actor(run: str | Path, layout: Layout, key: str = "run") -> Pro
         raise CheckpointError(f"{key}={str(run)!r}: no checkpoint at {str(path)!r}; give a run "
                               "folder or a checkpoint file")
     state = load_checkpoint(path)
-    cfg = OmegaConf.create(state["config"])
+    cfg = OmegaConf.merge({"world": "agent"}, state["config"])  # runs from before `world` existed
     if cfg.domain.name != layout.name:
         raise CheckpointError(f"{key}={str(run)!r} was trained on {cfg.domain.name!r}, not on "
                               f"{layout.name!r}")
