@@ -13,6 +13,8 @@ seed: 0
 frames: 200
 sac_run: runs/sac/${domain.name}/seed${seed}
 drlhp_run: runs/drlhp/${domain.name}/seed${seed}
+compare:
+  sac_run: ${sac_run}  # win rate and path distance against the SAC run it combines
 run_dir: runs/${method}/${domain.name}/seed${seed}
 
 hydra:

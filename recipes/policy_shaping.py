@@ -17,7 +17,7 @@ import time
 import hydra
 from omegaconf import DictConfig
 
-from eps_torchrl.evaluation.measures import explicability
+from eps_torchrl.evaluation.measures import comparisons, explicability
 from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
 from eps_torchrl.humans import make_human
 from eps_torchrl.modules import PolicyShaping
@@ -42,8 +42,8 @@ def train_policy_shaping(cfg: DictConfig) -> dict:
     extra = {"frames": 0, "updates": 0, "wall_seconds": round(time.perf_counter() - start, 2),
              "sac_run": str(cfg.sac_run), "drlhp_run": str(cfg.drlhp_run), "human": cfg.human.kind,
              "measured_with": human.name}
-    return write_results(setup, cfg, episode_metrics(episodes), episodes, extra,
-                         measure=lambda eps: explicability(human, eps))
+    return write_results(setup, cfg, episode_metrics(episodes), episodes, extra, measure=lambda eps: {
+        **explicability(human, eps), **comparisons(human, eps, cfg.compare.sac_run, cfg.compare.expected_run)})
 
 
 @hydra.main(config_path="../configs", config_name="policy_shaping", version_base="1.3")

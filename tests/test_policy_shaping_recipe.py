@@ -37,8 +37,9 @@ def test_policy_shaping_evaluates_the_product_of_two_runs(tmp_path: Path, runs) 
                                                  f"drlhp_run={runs['drlhp'] / 'checkpoints' / 'last.pt'}"))
     assert json.loads((tmp_path / "eval.json").read_text()) == result
     assert result["method"] == "policy_shaping" and result["frames"] == 0
-    for key in ("return_mean", "success_rate", "explicability"):
+    for key in ("return_mean", "success_rate", "explicability", "path_distance_to_sac"):
         assert key in result
+    assert 0.0 <= result["win_rate_vs_sac"] <= 1.0  # against the SAC run it combines
     assert (tmp_path / "paths.png").is_file() and (tmp_path / "eval_trajectories.pt").is_file()
     again = shaping.train_policy_shaping(config(tmp_path / "again", f"sac_run={runs['sac']}",
                                                 f"drlhp_run={runs['drlhp']}"))

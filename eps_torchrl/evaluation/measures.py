@@ -1,11 +1,13 @@
-"""Measures of FORMULATION.md that need the synthetic human: explicability of episodes."""
+"""Measures of FORMULATION.md: explicability and win rate under the synthetic human, path distances."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
 
-from eps_torchrl.evaluation.rollouts import MASK
+from eps_torchrl.evaluation.rollouts import MASK, episode_paths, load_trajectories, run_folder
 from eps_torchrl.humans.synthetic import SyntheticHuman
 
 
@@ -26,3 +28,45 @@ def explicability(human: SyntheticHuman, episodes: TensorDictBase) -> dict[str, 
         "explicability_std": s_h.std(unbiased=False).item() if s_h.numel() > 1 else 0.0,
         "belief_log_likelihood_per_step": ((log_t * mask).sum() / mask.sum()).item(),
     }
+
+
+@torch.no_grad()
+def win_rate(human: SyntheticHuman, episodes: TensorDictBase, reference: TensorDictBase) -> float:
+    """``P_H[tau_method > tau_reference]`` over matched-length segments, averaged over episodes.
+
+    Episode ``i`` of each set is cut to the shorter one's length (both from the start), so
+    she compares clips of equal length, as in a query; ``P_H`` is her Bradley-Terry
+    probability at her rationality ``beta`` (before mistakes, ties or skips).
+    """
+    n = min(episodes.shape[0], reference.shape[0])
+    horizon = min(episodes.shape[1], reference.shape[1])
+    a, b = episodes[:n, :horizon], reference[:n, :horizon]
+    steps = torch.minimum(a[MASK].sum(1), b[MASK].sum(1))  # [n]
+    keep = (torch.arange(horizon).unsqueeze(0) < steps.unsqueeze(1)).float()  # [n, horizon]
+    scores = [(human.step_scores(ep) * keep).sum(1) for ep in (a, b)]
+    return torch.sigmoid(human.settings.beta * (scores[0] - scores[1])).mean().item()
+
+
+def path_distance(paths: list[torch.Tensor], reference: list[torch.Tensor]) -> float:
+    """Mean distance between two sets of paths: each point to the nearest point of the other
+    set, averaged over points, both ways (a symmetric Chamfer distance, in cells)."""
+    if not paths or not reference:
+        raise ValueError("path_distance needs at least one path in each set")
+    a, b = torch.cat(paths), torch.cat(reference)
+    d = torch.cdist(a.double(), b.double())
+    return 0.5 * (d.min(1).values.mean() + d.min(0).values.mean()).item()
+
+
+def comparisons(human: SyntheticHuman, episodes: TensorDictBase, sac_run: str | Path | None = None,
+                expected_run: str | Path | None = None) -> dict[str, float]:
+    """Measures against other runs' saved episodes: a SAC run (win rate, path distance) and a
+    human-expected run (path distance to the paths she expects, in her believed world)."""
+    out: dict[str, float] = {}
+    if sac_run:
+        sac = load_trajectories(run_folder(sac_run) / "eval_trajectories.pt")
+        out["win_rate_vs_sac"] = win_rate(human, episodes, sac)
+        out["path_distance_to_sac"] = path_distance(episode_paths(episodes), episode_paths(sac))
+    if expected_run:
+        expected = load_trajectories(run_folder(expected_run) / "expected_trajectories.pt")
+        out["path_distance_to_expected"] = path_distance(episode_paths(episodes), episode_paths(expected))
+    return out

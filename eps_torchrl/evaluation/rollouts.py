@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -62,3 +64,17 @@ def episode_paths(episodes: TensorDictBase) -> list[torch.Tensor]:
         steps = int(mask[b].sum())
         paths.append(torch.cat([obs[b, :1], nxt[b, :steps]], 0))
     return paths
+
+
+def load_trajectories(path: str | Path) -> TensorDictBase:
+    """Reads saved episodes (``eval_trajectories.pt``, ``expected_trajectories.pt``) as a TensorDict."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no saved episodes at {str(path)!r}")
+    return torch.load(path, weights_only=False)
+
+
+def run_folder(run: str | Path) -> Path:
+    """A run's folder from the folder itself or from one of its checkpoints (``<run>/checkpoints/x.pt``)."""
+    run = Path(run)
+    return run.parent.parent if run.is_file() and run.parent.name == "checkpoints" else run

@@ -15,6 +15,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from eps_torchrl.envs.layout import Layout
+from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
 
@@ -137,6 +138,14 @@ class HumanConfig:
 
 
 @dataclass
+class CompareConfig:
+    """Finished runs to measure against (eval.json gains win_rate_vs_sac and path distances)."""
+
+    sac_run: Any = None  # a SAC run folder (its eval_trajectories.pt)
+    expected_run: Any = None  # a world=human run folder (its expected_trajectories.pt)
+
+
+@dataclass
 class PreferenceRecipeConfig(RecipeConfig):
     """Recipes that learn from a human: EPS and DRLHP."""
 
@@ -144,6 +153,7 @@ class PreferenceRecipeConfig(RecipeConfig):
     human: HumanConfig = field(default_factory=HumanConfig)
     oracle: bool = False  # use the exact u_H instead of learning it
     preferences: PreferenceConfig = field(default_factory=PreferenceConfig)
+    compare: CompareConfig = field(default_factory=CompareConfig)
 
 
 @dataclass
@@ -153,6 +163,7 @@ class PolicyShapingConfig(RecipeConfig):
     sac_run: str = MISSING  # run folder (or checkpoint) of SAC on r_A: pi_A
     drlhp_run: str = MISSING  # run folder (or checkpoint) of DRLHP: pi_H
     human: HumanConfig = field(default_factory=HumanConfig)  # scores explicability
+    compare: CompareConfig = field(default_factory=CompareConfig)
 
 
 def register_schema() -> None:
@@ -235,6 +246,12 @@ def validate(cfg: DictConfig) -> Layout:
         raise ConfigError(f"logger.backend={cfg.logger.backend!r} is not allowed; allowed: {list(BACKENDS)}")
     if cfg.logger.mode not in WANDB_MODES:
         raise ConfigError(f"logger.mode={cfg.logger.mode!r} is not allowed; allowed: {list(WANDB_MODES)}")
+    if "compare" in cfg:
+        for key, name in (("sac_run", "eval_trajectories.pt"), ("expected_run", "expected_trajectories.pt")):
+            run = cfg.compare[key]
+            if run and not (run_folder(run) / name).is_file():
+                raise ConfigError(f"compare.{key}={run!r} is not allowed; allowed: a finished run folder "
+                                  f"holding {name}")
     if "drlhp_run" in cfg and cfg.human.kind not in ("default", "unbiased"):
         raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed for policy shaping's measures; "
                           "allowed: 'default', 'unbiased'")

@@ -9,7 +9,7 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from eps_torchrl.evaluation.measures import explicability
+from eps_torchrl.evaluation.measures import comparisons, explicability
 from eps_torchrl.training.loop import OffPolicyTrainer
 from eps_torchrl.training.preference_setup import (
     PREFERENCE_RESUME_KEYS,
@@ -49,8 +49,9 @@ def train_with_preferences(cfg: DictConfig, task_weight: float) -> dict[str, Any
     finally:
         parts.close()  # stops the labelling service of human=web
     extra = preference_results(parts, cfg, layout, setup.run_dir)
-    return finish_run(trainer, setup, cfg, extra,
-                      measure=lambda episodes: explicability(parts.human, episodes))
+    return finish_run(trainer, setup, cfg, extra, measure=lambda episodes: {
+        **explicability(parts.human, episodes),
+        **comparisons(parts.human, episodes, cfg.compare.sac_run, cfg.compare.expected_run)})
 
 
 def summary_line(result: dict[str, Any]) -> str:

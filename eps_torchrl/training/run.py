@@ -29,7 +29,7 @@ from eps_torchrl.envs.layout import Layout, LayoutError
 from eps_torchrl.envs.motion import MotionModel
 from eps_torchrl.envs.navigation import NavigationEnv
 from eps_torchrl.evaluation.plots import save_paths_figure
-from eps_torchrl.evaluation.rollouts import episode_metrics, episode_paths, run_episodes
+from eps_torchrl.evaluation.rollouts import episode_metrics, episode_paths, load_trajectories, run_episodes
 from eps_torchrl.humans import make_human
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, validate
@@ -211,7 +211,7 @@ def save_eval_trajectories(episodes: TensorDictBase, path: Path) -> None:
 
 def load_eval_trajectories(path: str | Path) -> TensorDictBase:
     """Reads ``eval_trajectories.pt`` back as a TensorDict ``[episodes, horizon]``."""
-    return torch.load(path, weights_only=False)
+    return load_trajectories(path)
 
 
 __all__ = [

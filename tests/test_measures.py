@@ -1,0 +1,51 @@
+"""Win rate and path distance (FORMULATION.md's measures) and their use against finished runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from eps_torchrl.envs import make_navigation
+from eps_torchrl.evaluation.measures import comparisons, path_distance, win_rate
+from eps_torchrl.evaluation.rollouts import MASK, episode_paths, run_episodes
+from eps_torchrl.humans import make_human
+from eps_torchrl.training.run import save_eval_trajectories
+
+
+def random_episodes(seed: int):
+    torch.manual_seed(seed)
+    return run_episodes(make_navigation("d1", batch_size=16, seed=seed), None, 50)
+
+
+def test_win_rate_is_a_half_against_itself_and_favours_what_she_expects() -> None:
+    human = make_human("d1", beta=1.0)
+    a, b = random_episodes(0), random_episodes(1)
+    assert win_rate(human, a, a) == pytest.approx(0.5)
+    assert win_rate(human, a, b) == pytest.approx(1 - win_rate(human, b, a), abs=1e-6)
+    # Her probability on matched lengths, by hand, for the first pair of episodes.
+    steps = int(min(a[MASK][0].sum(), b[MASK][0].sum()))
+    s_a, s_b = (human.step_scores(ep[0, :steps]).sum() for ep in (a, b))
+    assert win_rate(human, a[:1], b[:1]) == pytest.approx(torch.sigmoid(s_a - s_b).item(), rel=1e-5)
+
+
+def test_path_distance_is_zero_to_itself_and_follows_a_shift() -> None:
+    paths = [torch.tensor([[1.0, 1.0], [2.0, 1.0], [3.0, 1.0]])]
+    assert path_distance(paths, paths) == 0.0
+    assert path_distance(paths, [p + torch.tensor([0.0, 0.5]) for p in paths]) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="at least one path"):
+        path_distance(paths, [])
+
+
+def test_comparisons_read_finished_runs(tmp_path: Path) -> None:
+    human = make_human("d1")
+    sac, expected, mine = random_episodes(0), random_episodes(1), random_episodes(2)
+    save_eval_trajectories(sac, tmp_path / "sac" / "eval_trajectories.pt")
+    save_eval_trajectories(expected, tmp_path / "expected" / "expected_trajectories.pt")
+    out = comparisons(human, mine, tmp_path / "sac", tmp_path / "expected")
+    assert out["win_rate_vs_sac"] == pytest.approx(win_rate(human, mine, sac))
+    assert out["path_distance_to_sac"] == pytest.approx(path_distance(episode_paths(mine), episode_paths(sac)))
+    assert out["path_distance_to_expected"] == pytest.approx(
+        path_distance(episode_paths(mine), episode_paths(expected)))
+    assert comparisons(human, mine) == {}
