@@ -1,0 +1,70 @@
+"""The appendix's reproduction: methods x domains x lambda x seeds, on Ray, resumable.
+
+Every run is a recipe call in ``<out>/runs/<name>``; finished runs are skipped and stopped
+ones resume from their checkpoint, so stopping this script (or the machine) at any moment
+loses at most the runs in flight since their last checkpoint. Writes ``<out>/table.md``,
+``<out>/results.json`` and the figures.
+
+    python benchmarks/reproduce.py                                   # the whole grid, local Ray
+    python benchmarks/reproduce.py --address auto                    # on a running Ray cluster
+    python benchmarks/reproduce.py --domains d1 --seeds 0 --lams 0 1 --frames 6000 --local
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from eps_torchrl.reproduction import LAMS, METHODS, figures, markdown, plan, run_local, run_on_ray, summarise
+
+RESULTS = Path(__file__).resolve().parent / "results" / "reproduce"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    ap.add_argument("--domains", nargs="+", default=["d1", "d2", "d3", "d4"])
+    ap.add_argument("--lams", nargs="+", type=float, default=list(LAMS))
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--frames", type=int, help="override every run's budget (default: the recipes')")
+    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--address", help="a Ray cluster address (default: start Ray on this machine)")
+    ap.add_argument("--num-cpus", type=int, help="CPUs for local Ray (default: all)")
+    ap.add_argument("--local", action="store_true", help="no Ray: run one after another here")
+    args = ap.parse_args()
+    root = args.out / "runs"
+    root.mkdir(parents=True, exist_ok=True)
+    extra = [f"frames={args.frames}"] if args.frames else []
+    runs = plan(args.methods, args.domains, args.lams, args.seeds, root=root, extra=extra)
+    already = sum((root / r.name / "eval.json").is_file() for r in runs)
+    print(f"{len(runs)} runs, {already} already finished; logs in {root}", flush=True)
+    start = time.perf_counter()
+    bar = tqdm(total=len(runs), initial=0, unit="run")
+
+    def progress(run, result) -> None:
+        bar.update(1)
+        bar.set_postfix_str(f"{run.name}: return {result['return_mean']:.1f}")
+
+    if args.local:
+        results = run_local(runs, root, progress)
+    else:
+        results = run_on_ray(runs, root, address=args.address, num_cpus=args.num_cpus, progress=progress)
+    bar.close()
+    summary = summarise(runs, results)
+    summary["grid"] = {"methods": args.methods, "domains": args.domains, "lams": args.lams,
+                       "seeds": args.seeds, "frames": args.frames, "runs": len(runs),
+                       "finished_before": already,
+                       "wall_seconds_this_call": round(time.perf_counter() - start, 1)}
+    (args.out / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+    (args.out / "table.md").write_text(markdown(summary))
+    written = figures(runs, root, args.out)
+    print((args.out / "table.md").read_text())
+    print(f"figures: {', '.join(p.name for p in written)}")
+
+
+if __name__ == "__main__":
+    main()

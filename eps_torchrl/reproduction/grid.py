@@ -1,0 +1,149 @@
+"""The reproduction grid: which runs, in what order, and running each one resumably.
+
+A run is one recipe call with its own ``run_dir``. Runs that wrote ``eval.json`` are
+skipped; a run stopped half-way resumes from its ``checkpoints/last.pt``; so the whole grid
+survives being stopped at any moment. Runs that read other runs (policy shaping reads SAC
+and DRLHP; EPS compares with SAC and the human-expected policy) wait for them.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[2]
+METHODS = ("sac", "expected", "drlhp", "eps", "eps_oracle", "eps_unbiased", "policy_shaping")
+LAMS = (0.0, 0.5, 1.0, 2.0, 3.0)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One recipe call of the grid."""
+
+    method: str
+    domain: str
+    seed: int
+    lam: float | None = None
+    needs: tuple[str, ...] = ()  # names of runs that must finish first
+    overrides: tuple[str, ...] = field(default=(), compare=False)
+
+    @property
+    def name(self) -> str:
+        lam = "" if self.lam is None else f"_lam{self.lam:g}"
+        return f"{self.method}_{self.domain}{lam}_seed{self.seed}"
+
+
+def plan(methods: Sequence[str] = METHODS, domains: Sequence[str] = ("d1", "d2", "d3", "d4"),
+         lams: Sequence[float] = LAMS, seeds: Sequence[int] = (0, 1, 2), root: Path | None = None,
+         extra: Sequence[str] = ()) -> list[Run]:
+    """The runs of the grid, prerequisites first. ``extra`` overrides go to every run."""
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        raise ValueError(f"methods {unknown} are not allowed; allowed: {list(METHODS)}")
+    root = root or Path("runs")
+    runs: list[Run] = []
+    for domain in domains:
+        for seed in seeds:
+            def name(method: str, lam: float | None = None, d: str = domain, s: int = seed) -> str:
+                return Run(method, d, s, lam).name
+
+            def folder(method: str) -> str:
+                return str(root / name(method))
+
+            base = [f"domain={domain}", f"seed={seed}", *extra]
+            if "sac" in methods or {"eps", "eps_oracle", "policy_shaping", "eps_unbiased"} & set(methods):
+                runs.append(Run("sac", domain, seed, overrides=tuple(base)))
+            if "expected" in methods:
+                runs.append(Run("expected", domain, seed, overrides=(*base, "world=human", "method=expected")))
+            if "drlhp" in methods or "policy_shaping" in methods:
+                runs.append(Run("drlhp", domain, seed, overrides=tuple(base)))
+            compare = [f"compare.sac_run={folder('sac')}"]
+            needs = [name("sac")]
+            if "expected" in methods:
+                compare.append(f"compare.expected_run={folder('expected')}")
+                needs.append(name("expected"))
+            for method, flags in (("eps", []), ("eps_oracle", ["oracle=true"])):
+                if method in methods:
+                    for lam in lams:
+                        runs.append(Run(method, domain, seed, float(lam), tuple(needs),
+                                        (*base, f"lam={lam}", *flags, *compare)))
+            if "eps_unbiased" in methods:
+                runs.append(Run("eps_unbiased", domain, seed, 1.0, tuple(needs),
+                                (*base, "lam=1.0", "human=unbiased", *compare)))
+            if "policy_shaping" in methods:
+                runs.append(Run("policy_shaping", domain, seed, None, (name("sac"), name("drlhp")),
+                                (*base, f"sac_run={folder('sac')}", f"drlhp_run={folder('drlhp')}",
+                                 *[c for c in compare if "expected" in c])))
+    return runs
+
+
+RECIPES = {"sac": "sac", "expected": "sac", "drlhp": "drlhp", "eps": "eps_sac", "eps_oracle": "eps_sac",
+           "eps_unbiased": "eps_sac", "policy_shaping": "policy_shaping"}
+
+
+def command(run: Run, run_dir: Path, logger: str = "csv") -> list[str]:
+    """The recipe call of ``run`` (with ``resume=`` when a checkpoint of it exists)."""
+    cmd = [sys.executable, str(REPO / "recipes" / f"{RECIPES[run.method]}.py"), *run.overrides,
+           f"run_dir={run_dir}", f"logger={logger}"]
+    last = run_dir / "checkpoints" / "last.pt"
+    if last.is_file() and run.method != "policy_shaping":
+        cmd.append(f"resume={last}")
+    return cmd
+
+
+def execute(run: Run, root: Path, logger: str = "csv") -> dict[str, Any]:
+    """Runs one grid entry unless its eval.json exists; returns eval.json (raises on failure)."""
+    run_dir = root / run.name
+    done = run_dir / "eval.json"
+    if not done.is_file():
+        run_dir.mkdir(parents=True, exist_ok=True)
+        with (root / f"{run.name}.log").open("a") as log:
+            proc = subprocess.run(command(run, run_dir, logger), stdout=log, stderr=subprocess.STDOUT,
+                                  cwd=REPO)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{run.name} failed (exit {proc.returncode}); see {root / run.name}.log")
+    return json.loads(done.read_text())
+
+
+def run_local(runs: Sequence[Run], root: Path, progress: Callable[[Run, dict], None] | None = None,
+              logger: str = "csv") -> dict[str, dict[str, Any]]:
+    """Runs the grid one run after another in this process's order (prerequisites come first)."""
+    results: dict[str, dict[str, Any]] = {}
+    for run in runs:
+        results[run.name] = execute(run, root, logger)
+        if progress is not None:
+            progress(run, results[run.name])
+    return results
+
+
+def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_cpus: int | None = None,
+               progress: Callable[[Run, dict], None] | None = None,
+               logger: str = "csv") -> dict[str, dict[str, Any]]:
+    """Runs the grid on Ray, one task (one CPU) per run; a run starts once those it needs finish."""
+    import ray
+
+    ray.init(address=address, num_cpus=None if address else num_cpus, include_dashboard=False,
+             log_to_driver=False, ignore_reinit_error=True)
+
+    @ray.remote(num_cpus=1)
+    def task(run: Run, *prerequisites: Any) -> dict[str, Any]:  # prerequisites: ordering only
+        return execute(run, root, logger)
+
+    refs: dict[str, Any] = {}
+    for run in runs:  # plan() lists prerequisites first
+        refs[run.name] = task.remote(run, *[refs[n] for n in run.needs])
+    results: dict[str, dict[str, Any]] = {}
+    pending = {ref: name for name, ref in refs.items()}
+    by_name = {run.name: run for run in runs}
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        name = pending.pop(ready[0])
+        results[name] = ray.get(ready[0])
+        if progress is not None:
+            progress(by_name[name], results[name])
+    return results

@@ -1,0 +1,163 @@
+"""The reproduction's outputs: mean ± std table, JSON, rank correlations and the figures.
+
+Figures follow the appendix: each method's paths per domain (its Figures 1-2), EPS's
+learning curve against SAC's (Figure 2 of A.1.1), and EPS's paths as lambda grows, drawn
+light to dark green (Figure 3).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from eps_torchrl.envs.domains import load_layout  # noqa: E402
+from eps_torchrl.evaluation.plots import draw_domain, draw_paths  # noqa: E402
+from eps_torchrl.evaluation.rollouts import episode_paths, load_trajectories  # noqa: E402
+from eps_torchrl.reproduction.grid import Run  # noqa: E402
+
+COLUMNS = ("return_mean", "success_rate", "failure_rate", "explicability", "win_rate_vs_sac",
+           "path_distance_to_sac", "path_distance_to_expected", "preference_accuracy", "wall_seconds")
+COLOURS = {"sac": "tab:blue", "expected": "tab:purple", "drlhp": "tab:orange", "eps": "tab:green",
+           "eps_oracle": "darkgreen", "eps_unbiased": "tab:olive", "policy_shaping": "tab:red"}
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    return statistics.fmean(values), statistics.pstdev(values) if len(values) > 1 else 0.0
+
+
+def spearman(x: Sequence[float], y: Sequence[float]) -> float:
+    """Rank correlation with average ranks for ties (NaN when either side is constant)."""
+    def ranks(v: Sequence[float]) -> list[float]:
+        order = sorted(range(len(v)), key=lambda i: v[i])
+        out = [0.0] * len(v)
+        i = 0
+        while i < len(order):
+            j = i
+            while j + 1 < len(order) and v[order[j + 1]] == v[order[i]]:
+                j += 1
+            for k in range(i, j + 1):
+                out[order[k]] = (i + j) / 2
+            i = j + 1
+        return out
+    rx, ry = ranks(x), ranks(y)
+    mx, my = statistics.fmean(rx), statistics.fmean(ry)
+    num = sum((a - mx) * (b - my) for a, b in zip(rx, ry, strict=True))
+    den = math.sqrt(sum((a - mx) ** 2 for a in rx) * sum((b - my) ** 2 for b in ry))
+    return num / den if den else float("nan")
+
+
+def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Per (method, domain, lambda): mean and std over seeds of every column; lambda trends per domain."""
+    groups: dict[tuple, list[dict]] = defaultdict(list)
+    for run in runs:
+        if run.name in results:
+            groups[(run.method, run.domain, run.lam)].append(results[run.name])
+    rows = []
+    for (method, domain, lam), found in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0],
+                                                                               kv[0][2] or 0.0)):
+        row: dict[str, Any] = {"method": method, "domain": domain, "lam": lam, "seeds": len(found)}
+        for col in COLUMNS:
+            values = [r[col] for r in found if r.get(col) is not None]
+            if values:
+                row[col], row[f"{col}_std"] = _mean_std(values)
+        rows.append(row)
+    trends = {}
+    for domain in sorted({run.domain for run in runs}):
+        eps = [results[r.name] | {"lam": r.lam} for r in runs
+               if r.method == "eps" and r.domain == domain and r.name in results]
+        if len({r["lam"] for r in eps}) > 1:
+            lam = [r["lam"] for r in eps]
+            trends[domain] = {"spearman_lam_return": spearman(lam, [r["return_mean"] for r in eps]),
+                              "spearman_lam_explicability": spearman(lam, [r["explicability"] for r in eps])}
+    return {"rows": rows, "lambda_trends": trends}
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    """The table of :func:`summarise` as markdown (mean ± std over seeds)."""
+    shown = ("return_mean", "success_rate", "explicability", "win_rate_vs_sac", "path_distance_to_sac",
+             "path_distance_to_expected", "preference_accuracy")
+    lines = ["| domain | method | lambda | seeds | " + " | ".join(shown) + " |",
+             "|" + "---|" * (4 + len(shown))]
+    for row in summary["rows"]:
+        cells = []
+        for col in shown:
+            cells.append("" if col not in row else f"{row[col]:.2f} ± {row[col + '_std']:.2f}")
+        lam = "" if row["lam"] is None else f"{row['lam']:g}"
+        head = f"| {row['domain']} | {row['method']} | {lam} | {row['seeds']} | "
+        lines.append(head + " | ".join(cells) + " |")
+    if summary["lambda_trends"]:
+        lines += ["", "Rank correlation of lambda with EPS's return (should be <= 0) and explicability "
+                  "(should be >= 0), over all seeds:", "",
+                  "| domain | Spearman(lambda, return) | Spearman(lambda, explicability) |", "|---|---|---|"]
+        for domain, t in summary["lambda_trends"].items():
+            r, e = t["spearman_lam_return"], t["spearman_lam_explicability"]
+            lines.append(f"| {domain} | {r:.2f} | {e:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0) -> list[Path]:
+    """Behaviours per domain, EPS vs SAC learning curves, and lambda sweeps (light to dark green)."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    domains = sorted({r.domain for r in runs})
+    for domain in domains:
+        layout = load_layout(domain)
+        mine = [r for r in runs if r.domain == domain and r.seed == seed
+                and (root / r.name / "eval_trajectories.pt").is_file()]
+        shown = [r for r in mine if r.method != "eps" or r.lam == 1.0]
+        shown = [r for r in shown if r.method not in ("eps_oracle",) or r.lam == 1.0]
+        if shown:  # appendix Figures 1-2: one panel per method
+            fig, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown), 3.4), squeeze=False)
+            for ax, r in zip(axes[0], shown, strict=True):
+                draw_domain(layout, ax)
+                name = "expected_trajectories.pt" if r.method == "expected" else "eval_trajectories.pt"
+                draw_paths(ax, episode_paths(load_trajectories(root / r.name / name))[:20],
+                           colour=COLOURS[r.method])
+                ax.set_title(r.method + ("" if r.lam is None else f" λ={r.lam:g}"), fontsize=9)
+            fig.tight_layout()
+            written.append(out / f"behaviours_{domain}.png")
+            fig.savefig(written[-1])
+            plt.close(fig)
+        sweep = sorted((r for r in mine if r.method == "eps"), key=lambda r: r.lam)
+        if len(sweep) > 1:  # appendix Figure 3
+            fig, ax = plt.subplots(figsize=(4, 4))
+            draw_domain(layout, ax)
+            cmap = plt.get_cmap("Greens")
+            for i, r in enumerate(sweep):
+                paths = episode_paths(load_trajectories(root / r.name / "eval_trajectories.pt"))[:10]
+                draw_paths(ax, paths, colour=cmap(0.3 + 0.7 * i / (len(sweep) - 1)), alpha=0.8,
+                           label=f"λ={r.lam:g}")
+            ax.legend(fontsize=7, loc="lower right")
+            ax.set_title(f"EPS on {domain.upper()} as λ grows")
+            fig.tight_layout()
+            written.append(out / f"lambda_sweep_{domain}.png")
+            fig.savefig(written[-1])
+            plt.close(fig)
+        curves = {m: [r for r in runs if r.domain == domain and r.method == m and (m != "eps" or r.lam == 1.0)
+                      and (root / r.name / "learning_curve.json").is_file()] for m in ("sac", "eps")}
+        if all(curves.values()):  # appendix A.1.1 Figure 2
+            fig, ax = plt.subplots(figsize=(4.5, 3.2))
+            for method, found in curves.items():
+                for j, r in enumerate(found):
+                    hist = json.loads((root / r.name / "learning_curve.json").read_text())
+                    ax.plot([h["frames"] for h in hist], [h["return_mean"] for h in hist],
+                            color=COLOURS[method], alpha=0.7, label=method if j == 0 else None)
+            ax.set_xlabel("frames")
+            ax.set_ylabel("evaluation return")
+            ax.set_title(f"{domain.upper()}: EPS (λ=1) vs SAC")
+            ax.legend()
+            fig.tight_layout()
+            written.append(out / f"learning_curves_{domain}.png")
+            fig.savefig(written[-1])
+            plt.close(fig)
+    return written

@@ -1,0 +1,59 @@
+"""The reproduction grid: its plan, a tiny grid run end to end, and resuming a stopped grid."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from eps_torchrl.reproduction import METHODS, figures, markdown, plan, run_local, spearman, summarise
+
+TINY = ("frames=400", "collect.frames_per_batch=100", "collect.num_envs=4", "collect.init_random_frames=200",
+        "sac.hidden=[32,32]", "sac.batch_size=32", "sac.buffer_size=2000", "eval.episodes=8",
+        "eval.every=200", "checkpoint_every=200")
+
+
+def test_the_full_plan_lists_prerequisites_first_and_names_runs_uniquely() -> None:
+    runs = plan()
+    names = [r.name for r in runs]
+    assert len(names) == len(set(names)) == 4 * 3 * (4 + 2 * 5 + 1)  # domains x seeds x runs
+    seen: set[str] = set()
+    for run in runs:
+        assert set(run.needs) <= seen, run.name
+        seen.add(run.name)
+    with pytest.raises(ValueError, match=r"methods \['dqn'\] are not allowed"):
+        plan(["dqn"])
+
+
+def test_spearman_matches_known_values() -> None:
+    assert spearman([0, 1, 2, 3], [10, 20, 30, 40]) == pytest.approx(1.0)
+    assert spearman([0, 1, 2, 3], [4, 3, 2, 1]) == pytest.approx(-1.0)
+    assert spearman([0, 0, 1, 1], [1, 2, 3, 4]) == pytest.approx(0.894, abs=1e-3)
+
+
+def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Path) -> None:
+    methods = [m for m in METHODS if m not in ("eps_oracle", "eps_unbiased")]
+    runs = plan(methods, ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=TINY)
+    assert [r.method for r in runs] == ["sac", "expected", "drlhp", "eps", "eps", "policy_shaping"]
+    results = run_local(runs, tmp_path)
+    assert set(results) == {r.name for r in runs}
+    eps = results["eps_d1_lam1_seed0"]
+    assert {"win_rate_vs_sac", "path_distance_to_sac", "path_distance_to_expected"} <= set(eps)
+    summary = summarise(runs, results)
+    assert "d1" in summary["lambda_trends"]
+    table = markdown(summary)
+    assert "| d1 | eps | 1 | 1 |" in table and "Spearman(lambda, return)" in table
+    written = figures(runs, tmp_path, tmp_path / "figures")
+    assert {p.name for p in written} == {"behaviours_d1.png", "lambda_sweep_d1.png", "learning_curves_d1.png"}
+
+    # Stopped grid: one run lost its eval.json; only it runs again, from its checkpoint.
+    before = {r.name: (tmp_path / r.name / "eval.json").stat().st_mtime_ns for r in runs}
+    (tmp_path / "eps_d1_lam0_seed0" / "eval.json").unlink()
+    again = run_local(runs, tmp_path)
+    after = {r.name: (tmp_path / r.name / "eval.json").stat().st_mtime_ns for r in runs}
+    assert [n for n in before if before[n] != after[n]] == ["eps_d1_lam0_seed0"]
+    assert again["eps_d1_lam0_seed0"]["frames"] == 400
+    log = (tmp_path / "eps_d1_lam0_seed0.log").read_text()
+    assert json.loads((tmp_path / "eps_d1_lam0_seed0" / "eval.json").read_text())["lam"] == 0.0
+    assert log.count("eps d1 lam 0.0 seed 0") == 2
