@@ -145,3 +145,18 @@ def test_policy_shaping_of_two_equal_actors_keeps_the_mode_and_narrows() -> None
     assert torch.allclose(both["scale"], single["scale"] / math.sqrt(2), atol=1e-6)
     assert torch.allclose(both["action"], single["action"], atol=1e-6)
     assert env.rollout(4, shaped).shape == torch.Size([5, 4])
+
+
+def test_pessimistic_ensemble_reward_subtracts_the_members_spread() -> None:
+    from eps_torchrl.modules import SurrogateReward
+    from eps_torchrl.transforms import ensemble_mean
+
+    torch.manual_seed(0)
+    reward = SurrogateReward(2, 2, members=3, obs_range=(0.0, 7.0))
+    obs, act = torch.rand(16, 2) * 7, torch.rand(16, 2) * 2 - 1
+    members = reward.predict(obs, act)[0]
+    torch.testing.assert_close(ensemble_mean(reward)(obs, act), members.mean(-1))
+    torch.testing.assert_close(ensemble_mean(reward, pessimism=2.0)(obs, act),
+                               members.mean(-1) - 2.0 * members.std(-1))
+    with pytest.raises(ValueError, match="pessimism=-1"):
+        ensemble_mean(reward, pessimism=-1)

@@ -104,6 +104,7 @@ class PreferenceConfig:
     members: int = 1  # reward ensemble size
     selector: str = "entropy"  # uniform | entropy | disagreement
     recent_frames: int = 0  # > 0: query segments from the last this many frames (0: whole buffer)
+    pessimism: float = 0.0  # reshape with mean - pessimism * std over the reward ensemble
 
 
 WORLDS = ("agent", "human")
@@ -278,6 +279,9 @@ def validate(cfg: DictConfig) -> Layout:
         if cfg.preferences.selector == "disagreement" and cfg.preferences.members < 2:
             raise ConfigError("preferences.selector='disagreement' needs preferences.members >= 2")
         _positive("preferences.members", cfg.preferences.members)
+        _positive("preferences.pessimism", cfg.preferences.pessimism, allow_zero=True)
+        if cfg.preferences.pessimism > 0 and cfg.preferences.members < 2:
+            raise ConfigError("preferences.pessimism > 0 needs preferences.members >= 2")
     try:
         torch.device(cfg.device)
     except RuntimeError as err:

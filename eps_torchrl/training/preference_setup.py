@@ -85,7 +85,7 @@ def build_preference_parts(cfg: DictConfig, layout: Layout, task_weight: float) 
         if p.model == "expectation":
             dynamics = GaussianDynamics(2, 2, obs_range=obs_range)
         reward = SurrogateReward(2, 2, members=p.members, obs_range=obs_range)
-        surrogate = ensemble_mean(reward)
+        surrogate = ensemble_mean(reward, pessimism=p.pessimism)
     shaping = ReshapedReward(surrogate, lam=cfg.lam, task_weight=task_weight)
     buffer = make_replay_buffer(cfg, transform=shaping)  # reward recomputed at every sample
     schedule = PreferenceSchedule(

@@ -87,8 +87,19 @@ class ReshapedReward(Transform):
         return tensordict
 
 
-def ensemble_mean(reward_module) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
-    """``(obs, action) -> mean over members of u^_H`` for a SurrogateReward."""
+def ensemble_mean(reward_module, pessimism: float = 0.0
+                  ) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """``(obs, action) -> mean - pessimism * std over members of u^_H`` for a SurrogateReward.
+
+    ``pessimism > 0`` (with several members) lowers ``u`` where the members disagree, i.e.
+    away from the labelled data, where a policy would otherwise exploit the fit's errors.
+    """
+    if pessimism < 0:
+        raise ValueError(f"pessimism={pessimism} must be >= 0")
+
     def u(obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return reward_module.predict(obs, action)[0].mean(-1)
+        members = reward_module.predict(obs, action)[0]
+        if pessimism == 0 or members.shape[-1] == 1:
+            return members.mean(-1)
+        return members.mean(-1) - pessimism * members.std(-1)
     return u
