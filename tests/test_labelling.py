@@ -297,7 +297,7 @@ def test_bad_web_settings_are_refused(tmp_path: Path) -> None:
     for override, message in [("human.web.port=70000", "human.web.port=70000"),
                               ("human.web.timeout_s=-1", "human.web.timeout_s=-1"),
                               ("human.kind=robot", "human.kind='robot'")]:
-        with pytest.raises(ConfigError, match=message.replace("(", r"\(")):
+        with pytest.raises(ConfigError, match=message):
             validate(config(tmp_path, "human=web", override))
 
 

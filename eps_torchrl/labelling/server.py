@@ -1,7 +1,8 @@
 """The local labelling service: pages, clips and a small JSON API over a :class:`LabelStore`.
 
-Built on the standard library's ``ThreadingHTTPServer``: the service is five routes and a
-token check, and a web framework would be a dependency for every user of the library.
+Built on the standard library's ``ThreadingHTTPServer``: the service is a handful of static
+pages, three JSON endpoints and a token check, and a web framework would be a dependency for
+every user of the library.
 Everything the page needs (HTML, script, the domain picture, the clips) is served from
 here, so nothing loads from remote storage. Every request must carry the session token.
 """

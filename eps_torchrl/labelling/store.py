@@ -17,6 +17,7 @@ import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
+from itertools import groupby
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,13 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from eps_torchrl.preferences.dataset import PAIR_KEYS, PreferenceDataError, PreferenceDataset
+from eps_torchrl.preferences.dataset import (
+    PAIR_KEYS,
+    PreferenceDataError,
+    PreferenceDataset,
+    check_pairs,
+    key_name,
+)
 
 FORMAT_VERSION = 1
 # What a person can answer and the label mu(1) each becomes (NaN: "can't tell", kept as skipped).
@@ -74,13 +81,9 @@ class Answer:
         return CHOICES[self.choice]
 
 
-def _key_name(key: str | tuple[str, ...]) -> str:
-    return ".".join(key) if isinstance(key, tuple) else key
-
-
 def _pair_to_bytes(pair: TensorDictBase) -> bytes:
     buf = io.BytesIO()
-    np.savez(buf, **{_key_name(k): pair.get(k).detach().cpu().to(torch.float32).numpy()
+    np.savez(buf, **{key_name(k): pair.get(k).detach().cpu().to(torch.float32).numpy()
                      for k in PAIR_KEYS})
     return buf.getvalue()
 
@@ -151,11 +154,7 @@ class LabelStore:
     def add_pairs(self, pairs: TensorDictBase, clips: Sequence[dict[str, Any]],
                   source: str = "recipe") -> list[int]:
         """Stores pairs ``[n, 2, k]`` with one clip description per pair; returns their ids."""
-        if pairs.ndim != 3 or pairs.shape[1] != 2:
-            raise PreferenceDataError(f"pairs must be shaped [n, 2, k], got {list(pairs.shape)}")
-        missing = [_key_name(k) for k in PAIR_KEYS if k not in pairs.keys(include_nested=True)]
-        if missing:
-            raise PreferenceDataError(f"pairs lack key(s) {missing}")
+        check_pairs(pairs)
         if len(clips) != pairs.shape[0]:
             raise PreferenceDataError(f"{len(clips)} clips for {pairs.shape[0]} pairs")
         length = self.meta("segment_length")
@@ -290,6 +289,9 @@ def _choice_of(label: float, skipped: bool) -> str:
 def append_answers(dataset: PreferenceDataset, pairs: TensorDictBase | None,
                    answers: Sequence[Answer]) -> None:
     """Appends ``answers`` (row ``i`` answers ``pairs[i]``) keeping each one's annotator and time."""
-    for i, a in enumerate(answers):
-        label = torch.tensor([a.label])
-        dataset.append(pairs[i:i + 1], label, a.annotator, skipped=torch.isnan(label), when=a.created)
+    for who, group in groupby(range(len(answers)), key=lambda i: answers[i].annotator):
+        run = list(group)  # one append per run of answers from the same person
+        start, end = run[0], run[-1] + 1
+        label = torch.tensor([answers[i].label for i in run])
+        when = torch.tensor([answers[i].created for i in run], dtype=torch.float64)
+        dataset.append(pairs[start:end], label, who, skipped=torch.isnan(label), when=when)

@@ -11,6 +11,7 @@ import json
 import math
 import time
 from collections.abc import Sequence
+from itertools import groupby
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +29,19 @@ class PreferenceDataError(ValueError):
     """Bad pairs, labels or dataset file; the message names what and what is allowed."""
 
 
-def _key_name(key: str | tuple[str, ...]) -> str:
+def key_name(key: str | tuple[str, ...]) -> str:
+    """A (nested) tensordict key as one string: ``("next", "reward")`` -> ``"next.reward"``."""
     return ".".join(key) if isinstance(key, tuple) else key
+
+
+def check_pairs(pairs: TensorDictBase) -> None:
+    """Refuses anything but segment pairs ``[n, 2, k]`` carrying every key of :data:`PAIR_KEYS`."""
+    if pairs.ndim != 3 or pairs.shape[1] != 2:
+        raise PreferenceDataError(f"pairs must be shaped [n, 2, k], got {list(pairs.shape)}")
+    missing = [key_name(k) for k in PAIR_KEYS if k not in pairs.keys(include_nested=True)]
+    if missing:
+        raise PreferenceDataError(f"pairs lack key(s) {missing}; needed: "
+                                  f"{[key_name(k) for k in PAIR_KEYS]}")
 
 
 class PreferenceDataset:
@@ -59,12 +71,7 @@ class PreferenceDataset:
 
         ``when`` is one time for all (default: now) or one per pair (seconds since the epoch).
         """
-        if pairs.ndim != 3 or pairs.shape[1] != 2:
-            raise PreferenceDataError(f"pairs must be shaped [n, 2, k], got {list(pairs.shape)}")
-        missing = [_key_name(k) for k in PAIR_KEYS if k not in pairs.keys(include_nested=True)]
-        if missing:
-            raise PreferenceDataError(f"pairs lack key(s) {missing}; needed: "
-                                      f"{[_key_name(k) for k in PAIR_KEYS]}")
+        check_pairs(pairs)
         n, k = pairs.shape[0], pairs.shape[2]
         if self.segment_length is not None and k != self.segment_length:
             raise PreferenceDataError(
@@ -101,14 +108,12 @@ class PreferenceDataset:
         """Appends every answer of ``other`` in order, keeping each one's annotator and time."""
         if other.pairs is None:
             return
-        ids, start = other.annotator_ids, 0
-        while start < len(other):  # one append per run of rows from the same annotator
-            end = start + 1
-            while end < len(other) and ids[end] == ids[start]:
-                end += 1
-            self.append(other.pairs[start:end], other.labels[start:end], other.annotator_of(start),
+        rows = groupby(range(len(other)), key=lambda row: int(other.annotator_ids[row]))
+        for who, group in rows:  # one append per run of rows from the same annotator
+            run = list(group)
+            start, end = run[0], run[-1] + 1
+            self.append(other.pairs[start:end], other.labels[start:end], other.annotators[who],
                         skipped=other.skipped[start:end], when=other.times[start:end])
-            start = end
 
     def trainable(self) -> tuple[TensorDict, torch.Tensor]:
         """The pairs and labels that were answered (skipped ones left out)."""
@@ -124,8 +129,8 @@ class PreferenceDataset:
             raise PreferenceDataError("refusing to save an empty dataset")
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION,
                 "segment_length": self.segment_length, "annotators": self.annotators,
-                "keys": [_key_name(k) for k in PAIR_KEYS]}
-        arrays = {f"pairs/{_key_name(k)}": self.pairs.get(k).numpy() for k in PAIR_KEYS}
+                "keys": [key_name(k) for k in PAIR_KEYS]}
+        arrays = {f"pairs/{key_name(k)}": self.pairs.get(k).numpy() for k in PAIR_KEYS}
         arrays.update(labels=self.labels.numpy(), skipped=self.skipped.numpy(),
                       annotator_ids=self.annotator_ids.numpy(), times=self.times.numpy(),
                       meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))

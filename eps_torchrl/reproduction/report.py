@@ -114,8 +114,7 @@ def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0) -> list[P
         layout = load_layout(domain)
         mine = [r for r in runs if r.domain == domain and r.seed == seed
                 and (root / r.name / "eval_trajectories.pt").is_file()]
-        shown = [r for r in mine if r.method != "eps" or r.lam == 1.0]
-        shown = [r for r in shown if r.method not in ("eps_oracle",) or r.lam == 1.0]
+        shown = [r for r in mine if r.lam in (None, 1.0)]  # the EPS variants at lambda 1
         if shown:  # appendix Figures 1-2: one panel per method
             fig, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown), 3.4), squeeze=False)
             for ax, r in zip(axes[0], shown, strict=True):

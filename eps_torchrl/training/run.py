@@ -169,10 +169,10 @@ def write_results(
     metrics = dict(metrics)
     if measure is not None:
         metrics.update(measure(episodes))
-    counts = {k: extra.pop(k) for k in ("frames", "updates", "wall_seconds") if k in extra}
-    result: dict[str, Any] = {
+    counts = {k: extra[k] for k in ("frames", "updates", "wall_seconds") if k in extra}
+    result: dict[str, Any] = {  # counts first, then measures, then the method's own keys
         "method": cfg.method, "domain": setup.layout.name, "seed": cfg.seed,
-        **counts, **metrics, **extra,
+        **counts, **metrics, **{k: v for k, v in extra.items() if k not in counts},
     }
     run_dir = setup.run_dir
     text = (json.dumps(result, indent=2) + "\n").encode()
