@@ -43,7 +43,9 @@ def buffer_pairs(checkpoint: Path, k: int):
     state = load_checkpoint(checkpoint)
     size = state["config"]["sac"]["buffer_size"]
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(size, ndim=2))
-    buffer.load_state_dict(state["buffer"])
+    saved = dict(state["buffer"])
+    saved["_transforms"] = {}  # an EPS/DRLHP buffer's reshaping: not needed to slice it
+    buffer.load_state_dict(saved)
     segments = segment_buffer(buffer, k)
     return lambda n: sample_pairs(segments, n)
 
@@ -69,7 +71,8 @@ def main() -> None:
         train, test = draw(args.queries), draw(1000)
     y_train, y_test = human.label(train)["label"], human.label(test)["label"]
     p = human.preference_probability(test)
-    dynamics = GaussianDynamics(2, 2, obs_range=(0.0, float(human.layout.size)))
+    dynamics = GaussianDynamics(2, 2, obs_range=(0.0, float(human.layout.size)),
+                                walls=human.layout.wall_mask())
     transitions = make_navigation(args.domain, batch_size=256, seed=args.seed + 2,
                                   exploring_starts=1.0).rollout(80, break_when_any_done=False)
     t0 = time.perf_counter()

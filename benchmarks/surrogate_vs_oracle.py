@@ -60,7 +60,7 @@ def main() -> None:
         t0 = time.perf_counter()
         human = make_human(domain, seed=args.seed)
         size = float(human.layout.size)
-        dynamics = GaussianDynamics(2, 2, obs_range=(0.0, size))
+        dynamics = GaussianDynamics(2, 2, obs_range=(0.0, size), walls=human.layout.wall_mask())
         fit_dynamics(dynamics, make_navigation(domain, batch_size=256, seed=args.seed + 2,
                                                exploring_starts=1.0).rollout(80, break_when_any_done=False),
                      steps=3000)

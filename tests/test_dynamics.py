@@ -163,3 +163,21 @@ def test_exploring_starts_cover_the_free_floor_and_default_to_the_start() -> Non
     assert 0.45 < at_start.item() < 0.6
     with pytest.raises(ValueError, match=r"exploring_starts=1.5 must be in \[0, 1\]"):
         make_navigation("d1", exploring_starts=1.5)
+
+
+def test_blocked_probability_is_the_worlds_chance_of_staying_put() -> None:
+    """The stay atom's mass (closed form) matches how often the world leaves the agent in place."""
+    from eps_torchrl.envs.motion import blocked_probability
+
+    world = NavigationWorld(load_layout("d3"))  # border walls and the inner block (y 2..3)
+    pos = torch.tensor([[5.8, 1.5], [4.5, 1.95], [3.0, 1.8], [1.5, 2.5]])
+    action = torch.tensor([[FULL, EAST], [-1.0, NORTH], [-0.5, NORTH], [-1.0, NORTH]])
+    n = 20_000
+    step = world.step(pos.expand(n, 4, 2), action.expand(n, 4, 2), torch.Generator().manual_seed(0))
+    stayed = (step.next_pos == pos).all(-1).float().mean(0)
+    mean, std = world.motion(pos, action)
+    p = blocked_probability(mean, std, world.motion.walls)
+    assert stayed[0] > 0.9 and stayed[3] < 0.01 and 0.05 < stayed[1] < 0.95
+    assert torch.allclose(p, stayed, atol=0.01), (p, stayed)
+    log_p = world.motion.log_prob(pos, action, pos)  # a stuck outcome: the atom
+    assert torch.allclose(log_p, p.log())

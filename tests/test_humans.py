@@ -56,6 +56,22 @@ def test_unbiased_human_has_the_true_motion_and_u_equals_expected_reward() -> No
     assert torch.allclose(u, reward, atol=1e-5)
 
 
+@pytest.mark.parametrize("domain", ["d1", "d3"])
+def test_oracle_is_the_mean_residual_also_at_walls(domain: str) -> None:
+    """``u_H = E_{T_A}[R_H + log T_H - log T_A]`` with walls censoring both motions: checked
+    against a plain Monte-Carlo mean over true steps, at walls, the pit edge and the open floor."""
+    h = make_human(domain)
+    pos = torch.tensor([[5.9, 1.5], [3.0, 2.5], [1.05, 3.0], [5.95, 5.5], [2.5, 3.8]])
+    act = torch.tensor([[1.0, 0.0], [0.5, 0.3], [0.2, 1.0], [1.0, 0.0], [0.0, 0.5]])
+    u = h.oracle_surrogate(pos, act, samples=4096)
+    n = 20_000
+    rep_pos, rep_act = pos.expand(n, 5, 2), act.expand(n, 5, 2)
+    step = h.world.step(rep_pos, rep_act, torch.Generator().manual_seed(1))
+    residual = (step.reward + h.belief.log_prob(rep_pos, rep_act, step.next_pos)
+                - h.world.motion.log_prob(rep_pos, rep_act, step.next_pos))
+    assert torch.allclose(u, residual.mean(0), atol=0.5), (u, residual.mean(0))
+
+
 def test_oracle_penalises_moving_near_the_pit_in_d1() -> None:
     h = make_human("d1")
     east = torch.tensor([[1.0, 0.0]] * 2)

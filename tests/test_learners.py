@@ -51,17 +51,35 @@ def test_learner_outputs_and_clipping() -> None:
 
 
 def test_gaussian_dynamics_nll_within_5_percent_of_the_true_dynamics() -> None:
+    """With the layout's walls, every transition counts, the stuck ones as the stay atom."""
     torch.manual_seed(0)
-    model = GaussianDynamics(2, 2)
+    world = make_navigation("d1").world
+    model = GaussianDynamics(2, 2, walls=world.layout.wall_mask())
     fit_dynamics(model, rollout(0, steps=80), steps=3000, batch_size=256, lr=1e-3)
     test = rollout(1, steps=20).reshape(-1)
-    free = ~(test["next", "observation"] == test["observation"]).all(-1)  # walls: not Gaussian
-    world = make_navigation("d1").world
+    stuck = (test["next", "observation"] == test["observation"]).all(-1)
+    assert stuck.float().mean() > 0.03  # random walks do hit the walls
     true_nll = -world.motion.log_prob(test["observation"], test["action"],
-                                      test["next", "observation"])[free].mean()
+                                               test["next", "observation"]).mean()
     with torch.no_grad():
-        learned = model.nll(test[free])
+        learned = model.nll(test)
     assert (learned - true_nll).abs() <= 0.05 * true_nll.abs(), (learned.item(), true_nll.item())
+
+
+def test_uncensored_dynamics_collapse_on_stuck_transitions() -> None:
+    """Why walls matter: a density fitted to ``s' == s`` rewards a shrinking spread."""
+    torch.manual_seed(0)
+    td = rollout(0, steps=40).reshape(-1)
+    stuck = td[(td["next", "observation"] == td["observation"]).all(-1)]
+    walls = make_navigation("d1").world.layout.wall_mask()
+    plain, censored = GaussianDynamics(2, 2), GaussianDynamics(2, 2, walls=walls)
+    for model in (plain, censored):
+        fit_dynamics(model, stuck, steps=300, batch_size=256, lr=1e-3)
+    with torch.no_grad():
+        assert plain.log_prob(stuck).mean() > 5.0  # a "likelihood" above any real density here
+        assert censored.log_prob(stuck).mean() <= 0.0  # a probability: at most log 1
+    with pytest.raises(ValueError, match="walls must be a"):
+        GaussianDynamics(2, 2, walls=walls.float())
 
 
 def test_bradley_terry_logits_are_return_differences() -> None:

@@ -26,7 +26,7 @@ from eps_torchrl.preferences import (
     sample_pairs,
     segment_buffer,
 )
-from eps_torchrl.transforms import ReshapedReward
+from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward
 
 
 def filled_buffer(frames: int = 2000, transform=None) -> TensorDictReplayBuffer:
@@ -106,10 +106,11 @@ def test_reshaped_reward_is_computed_at_sample_time_and_never_stored() -> None:
     assert not torch.allclose(again["next", "reward"], sample["next", "reward"])
 
 
-def test_normalisation_keeps_lambda_meaning_across_refits() -> None:
+def test_affine_normalisation_keeps_lambda_meaning_across_refits() -> None:
     raw = filled_buffer(800).storage[:100].reshape(-1)
-    a = ReshapedReward(surrogate_of(1.0, 0.0), lam=1.0)
-    b = ReshapedReward(surrogate_of(7.0, -30.0), lam=1.0)  # an affine change of u
+    a = ReshapedReward(surrogate_of(1.0, 0.0), lam=1.0, normalizer=AffineRewardNormalizer("affine"))
+    b = ReshapedReward(surrogate_of(7.0, -30.0), lam=1.0,  # an affine change of u
+                       normalizer=AffineRewardNormalizer("affine"))
     a.refit(raw)
     b.refit(raw)
     assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
@@ -117,6 +118,24 @@ def test_normalisation_keeps_lambda_meaning_across_refits() -> None:
     task = raw["next", "reward"]
     assert u.mean().item() == pytest.approx(task.mean().item(), abs=1e-3)
     assert u.std().item() == pytest.approx(task.std().item(), rel=1e-3)
+
+
+def test_shift_normalisation_keeps_the_learned_scale_and_absorbs_constants() -> None:
+    """The default: a refit that only moves ``u`` by a constant leaves ``r~`` unchanged, the
+    mean matches ``r_A``'s, and the scale the preference model learned is kept."""
+    raw = filled_buffer(800).storage[:100].reshape(-1)
+    a = ReshapedReward(surrogate_of(3.0, 0.0), lam=1.0)
+    b = ReshapedReward(surrogate_of(3.0, -30.0), lam=1.0)
+    a.refit(raw)
+    b.refit(raw)
+    assert a.normalizer.spread == "shift"
+    assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
+    raw_u = surrogate_of(3.0, 0.0)(raw["observation"], raw["action"])
+    u = a.normalizer(raw_u)
+    assert u.mean().item() == pytest.approx(raw["next", "reward"].mean().item(), abs=1e-3)
+    assert u.std().item() == pytest.approx(raw_u.std().item(), rel=1e-4)
+    with pytest.raises(ValueError, match="spread='std' is not allowed; allowed: \\['shift', 'affine'\\]"):
+        AffineRewardNormalizer("std")
 
 
 def test_negative_lambda_is_refused() -> None:

@@ -200,6 +200,10 @@ class Layout:
             grid[x, y] = GOAL
         return grid.to(device)
 
+    def wall_mask(self, device: torch.device | str = "cpu") -> torch.Tensor:
+        """``[size, size]`` bool, indexed ``[x, y]``: the cells a move may not end in."""
+        return self.cell_grid(device) == WALL
+
     def terrain_grids(self, device: torch.device | str = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
         """Per-cell speed factor and noise std ``[size, size]`` (floor where no region says)."""
         speed = torch.full((self.size, self.size), self.floor.speed_factor)

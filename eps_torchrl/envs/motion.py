@@ -29,21 +29,60 @@ def cell_index(pos: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor
     return cell[..., 0], cell[..., 1]
 
 
+def blocked_probability(mean: torch.Tensor, std: torch.Tensor, walls: torch.Tensor) -> torch.Tensor:
+    """Mass of the proposal ``N(mean, diag(std^2))`` ``[..., 2]`` on wall cells or off the grid.
+
+    ``walls`` ``[size, size]`` (indexed ``[x, y]``) marks the cells a move may not end in; the
+    world then leaves the agent where it was. Cells are unit squares, so the mass of each is a
+    product of two normal CDF differences (exact, no sampling).
+    """
+    size = walls.shape[0]
+    edges = torch.arange(size + 1, dtype=mean.dtype, device=mean.device)
+    cdf = torch.special.ndtr((edges - mean.unsqueeze(-1)) / std.unsqueeze(-1))  # [..., 2, S+1]
+    cell = cdf.diff(dim=-1)  # [..., 2, S]
+    mass = cell[..., 0, :, None] * cell[..., 1, None, :]  # [..., S, S]
+    on_grid = mass.sum((-1, -2))
+    in_wall = (mass * walls.to(mass.dtype)).sum((-1, -2))
+    return (1.0 - on_grid + in_wall).clamp(1e-12, 1.0)
+
+
+def censored_log_prob(mean: torch.Tensor, std: torch.Tensor, pos: torch.Tensor,
+                      next_pos: torch.Tensor, walls: torch.Tensor) -> torch.Tensor:
+    """Log-likelihood of ``next_pos`` under a Gaussian proposal that walls censor.
+
+    A move into a wall leaves the agent exactly where it was: that outcome is an atom of
+    probability :func:`blocked_probability`, not a density. Evaluating the Gaussian density at
+    such a stuck position instead rewards a collapsed spread without bound (a learned model fits
+    ``log_std -> min`` there) and leaves ``KL(T_A || T_H)`` undefined. Moves that happened keep
+    the Gaussian density. Both parts are taken w.r.t. the same measure (area + the stay atom),
+    so differences of such log-likelihoods are well defined.
+    """
+    stuck = (next_pos == pos).all(-1)
+    density = torch.distributions.Normal(mean, std).log_prob(next_pos).sum(-1)
+    return torch.where(stuck, blocked_probability(mean, std, walls).log(), density)
+
+
 class MotionModel(nn.Module, ABC):
-    """Gaussian motion ``s' ~ N(mean(s, a), diag(std(s, a)^2))`` before walls are applied."""
+    """Gaussian motion ``s' ~ N(mean(s, a), diag(std(s, a)^2))`` before walls are applied.
+
+    ``forward`` gives the Gaussian proposal; ``log_prob`` scores outcomes with the walls, which
+    a human's belief knows as well as the world does (she is wrong about noise, not the map).
+    """
 
     def __init__(self, layout: Layout) -> None:
         super().__init__()
         self.layout = layout
+        self.register_buffer("walls", layout.wall_mask(), persistent=False)
 
     @abstractmethod
     def forward(self, pos: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Returns ``(mean, std)`` of the next position, each shaped like ``pos``."""
 
     def log_prob(self, pos: torch.Tensor, action: torch.Tensor, next_pos: torch.Tensor) -> torch.Tensor:
-        """Gaussian log-density of ``next_pos`` (ignores walls, which clip the real motion)."""
+        """Log-likelihood of ``next_pos`` as the world makes it: the Gaussian density for a move,
+        the walls' stay atom for ``next_pos == pos`` (:func:`censored_log_prob`)."""
         mean, std = self(pos, action)
-        return torch.distributions.Normal(mean, std).log_prob(next_pos).sum(-1)
+        return censored_log_prob(mean, std, pos, next_pos, self.walls)
 
 
 class TerrainMotion(MotionModel):

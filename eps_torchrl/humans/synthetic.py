@@ -19,8 +19,8 @@ import yaml
 from tensordict import TensorDict, TensorDictBase
 
 from eps_torchrl.envs.domains import load_layout
-from eps_torchrl.envs.layout import Layout
-from eps_torchrl.envs.motion import MotionModel, TerrainMotion
+from eps_torchrl.envs.layout import WALL, Layout
+from eps_torchrl.envs.motion import MotionModel, TerrainMotion, blocked_probability
 from eps_torchrl.envs.world import NavigationWorld
 from eps_torchrl.humans.belief import BeliefMotion, gaussian_kl
 from eps_torchrl.preferences.dataset import PreferenceDataset
@@ -136,21 +136,31 @@ class SyntheticHuman:
     @torch.no_grad()
     def oracle_surrogate(self, pos: torch.Tensor, action: torch.Tensor, samples: int = 256,
                          seed: int = 0) -> torch.Tensor:
-        """Exact-model ``u_H(s, a) = E_{T_A}[R_H] - KL(T_A(.|s,a) || T_H(.|s,a))``.
+        """Exact-model ``u_H(s, a) = E_{s' ~ T_A}[R_H + log T_H(s'|s,a) - log T_A(s'|s,a)]``.
 
-        The KL is the closed-form Gaussian one of the two motion models; it is approximate
-        where walls hold the agent in place or the pit and goal end the episode, since the
-        real next-state law there is not Gaussian. ``E[R_H]`` is a Monte-Carlo mean over
-        ``samples`` true moves (walls, pit and goal included).
+        Both motions are censored by the walls (a move into a wall leaves the agent in place:
+        an atom, see :func:`~eps_torchrl.envs.motion.censored_log_prob`), so the KL is finite
+        and an unbiased human has ``u_H = E[R_H]`` exactly. Away from walls this is
+        ``E[R_H] - KL(N_A || N_H)`` in closed form; the walls' share is exact for the atom and
+        a Monte-Carlo mean over ``samples`` proposals for the rest, as is ``E[R_H]`` (walls,
+        pit and goal included). The learned ``u^_H`` estimates the same quantity when ``T^_A``
+        is censored by the same walls.
         """
         mean_a, std_a = self.world.motion(pos, action)
         mean_h, std_h = self.belief(pos, action)
-        kl = gaussian_kl(mean_a, std_a, mean_h, std_h)
         g = torch.Generator(device=pos.device).manual_seed(seed)
         rep_pos = pos.unsqueeze(0).expand(samples, *pos.shape)
         rep_act = action.unsqueeze(0).expand(samples, *action.shape)
         reward = self.world.step(rep_pos, rep_act, g).reward.mean(0)
-        return reward - kl
+        # Moves into walls: swap their Gaussian share of -KL for the stay atom's.
+        proposal = mean_a + std_a * torch.randn((samples, *mean_a.shape), generator=g, device=pos.device)
+        blocked = self.world.cell_kind(proposal) == WALL
+        her, true = torch.distributions.Normal(mean_h, std_h), torch.distributions.Normal(mean_a, std_a)
+        gaussian_share = (blocked * (her.log_prob(proposal).sum(-1) - true.log_prob(proposal).sum(-1))).mean(0)
+        p_stay = blocked_probability(mean_a, std_a, self.world.motion.walls)
+        her_stay = blocked_probability(mean_h, std_h, self.world.motion.walls)
+        atom_share = p_stay * (her_stay.log() - p_stay.log())
+        return reward - gaussian_kl(mean_a, std_a, mean_h, std_h) - gaussian_share + atom_share
 
 
 def _check_segments(segments: TensorDictBase) -> None:

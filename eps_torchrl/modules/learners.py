@@ -16,6 +16,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from eps_torchrl.envs.motion import censored_log_prob
 from eps_torchrl.modules.ensemble import EnsembleMLP
 
 OBS, ACT, NEXT_OBS = "observation", "action", ("next", "observation")
@@ -50,18 +51,32 @@ class _DynamicsNet(_GaussianHead):
 class GaussianDynamics(TensorDictModule):
     """``T^_A(s' | s, a) = N(mean, diag(exp(log_std)^2))`` with the mean inside the domain.
 
+    With ``walls`` (a navigation layout's ``wall_mask()``), the Gaussian is the proposal that
+    the world's walls censor: a transition with ``s' == s`` is scored by the proposal's mass on
+    walls (:func:`~eps_torchrl.envs.motion.censored_log_prob`), as the world generates it.
+    Without, a density on such stuck transitions rewards a collapsing spread without bound.
+
     Writes ``("dynamics", "loc")`` and ``("dynamics", "log_std")``, each ``[..., E, obs_dim]``.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256),
-                 members: int = 1, obs_range: tuple[float, float] = (0.0, 7.0)) -> None:
+                 members: int = 1, obs_range: tuple[float, float] = (0.0, 7.0),
+                 walls: torch.Tensor | None = None) -> None:
         super().__init__(_DynamicsNet(obs_dim, act_dim, hidden, members, obs_range),
                          in_keys=[OBS, ACT], out_keys=[("dynamics", "loc"), ("dynamics", "log_std")])
+        if walls is not None and (obs_dim != 2 or walls.ndim != 2 or walls.dtype != torch.bool):
+            raise ValueError(f"walls must be a [size, size] bool mask of a 2-D layout, got "
+                             f"{walls.dtype} {list(walls.shape)} with obs_dim={obs_dim}")
+        self.register_buffer("walls", walls, persistent=False)
 
     def log_prob(self, td: TensorDictBase) -> torch.Tensor:
         """``log T^_A(s'|s,a)`` ``[..., E]`` of the transitions in ``td``."""
         mean, log_std = self.module(td[OBS], td[ACT])
-        z = (td[NEXT_OBS].unsqueeze(-2) - mean) / log_std.exp()
+        obs, next_obs = td[OBS].unsqueeze(-2), td[NEXT_OBS].unsqueeze(-2)
+        if self.walls is not None:
+            return censored_log_prob(mean, log_std.exp(), obs.expand_as(mean), next_obs.expand_as(mean),
+                                     self.walls)
+        z = (next_obs - mean) / log_std.exp()
         return (-0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
 
     def nll(self, td: TensorDictBase) -> torch.Tensor:

@@ -18,6 +18,7 @@ from eps_torchrl.envs.layout import Layout
 from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
+from eps_torchrl.transforms.reshaped_reward import SPREADS
 
 
 class ConfigError(ValueError):
@@ -100,6 +101,7 @@ class PreferenceConfig:
     reward_epochs: int = 20
     reward_lr: float = 1e-3
     normalizer_samples: int = 4096
+    normalizer: str = "shift"  # shift (keep u's learned scale) | affine (match r_A's spread too)
     model: str = "expectation"  # expectation (EPS) | bradley_terry (DRLHP)
     members: int = 1  # reward ensemble size
     selector: str = "entropy"  # uniform | entropy | disagreement
@@ -279,6 +281,9 @@ def validate(cfg: DictConfig) -> Layout:
         if cfg.preferences.selector == "disagreement" and cfg.preferences.members < 2:
             raise ConfigError("preferences.selector='disagreement' needs preferences.members >= 2")
         _positive("preferences.members", cfg.preferences.members)
+        if cfg.preferences.normalizer not in SPREADS:
+            raise ConfigError(f"preferences.normalizer={cfg.preferences.normalizer!r} is not allowed; "
+                              f"allowed: {list(SPREADS)}")
         _positive("preferences.pessimism", cfg.preferences.pessimism, allow_zero=True)
         if cfg.preferences.pessimism > 0 and cfg.preferences.members < 2:
             raise ConfigError("preferences.pessimism > 0 needs preferences.members >= 2")

@@ -17,7 +17,7 @@ from eps_torchrl.preferences import make_selector, sample_pairs
 from eps_torchrl.preferences.models import preference_accuracy
 from eps_torchrl.training.preference_hook import Labeler, PreferenceLearningHook, PreferenceSchedule
 from eps_torchrl.training.run import make_replay_buffer
-from eps_torchrl.transforms import ReshapedReward, ensemble_mean
+from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward, ensemble_mean
 
 
 @dataclass
@@ -83,10 +83,11 @@ def build_preference_parts(cfg: DictConfig, layout: Layout, task_weight: float) 
         surrogate = lambda obs, act: human.oracle_surrogate(obs, act, samples=16)  # noqa: E731
     else:
         if p.model == "expectation":
-            dynamics = GaussianDynamics(2, 2, obs_range=obs_range)
+            dynamics = GaussianDynamics(2, 2, obs_range=obs_range, walls=layout.wall_mask())
         reward = SurrogateReward(2, 2, members=p.members, obs_range=obs_range)
         surrogate = ensemble_mean(reward, pessimism=p.pessimism)
-    shaping = ReshapedReward(surrogate, lam=cfg.lam, task_weight=task_weight)
+    shaping = ReshapedReward(surrogate, lam=cfg.lam, task_weight=task_weight,
+                             normalizer=AffineRewardNormalizer(p.normalizer))
     buffer = make_replay_buffer(cfg, transform=shaping)  # reward recomputed at every sample
     schedule = PreferenceSchedule(
         segment_length=p.segment_length, queries=p.queries, pairs_per_query=p.pairs_per_query,

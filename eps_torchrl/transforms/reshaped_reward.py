@@ -1,16 +1,22 @@
 """``r~ = r_A + lambda * u^_H``, computed on every replay-buffer sample so it is never stale.
 
-Preferences between equal-length segments fix ``u^_H`` only up to an added constant (and,
-with an unknown rationality, a scale). The normalisation chosen here is an affine match to
-the task reward over the replay buffer's state-actions:
+Preferences between equal-length segments fix ``u^_H`` only up to an added constant per
+step. Its scale, however, is fixed by the preference model: the logit is in the units of her
+score ``beta * S_H`` (``R_H`` plus log-likelihoods, where the expectation model's ``log T^_A``
+term is in nats). Two normalisations, chosen with ``spread``:
 
-    u_norm = (u - mean_B(u)) / std_B(u) * std_B(r_A) + mean_B(r_A)
+- ``"shift"`` (default): ``u_norm = u - mean_B(u) + mean_B(r_A)`` over the replay buffer's
+  state-actions. The learned scale is kept: preferences saturate on rare, decisive events
+  (entering the goal or the pit), so ``u^_H`` learns those only as "large enough" and its
+  spread over the buffer is far smaller than ``r_A``'s; matching spreads would inflate the
+  whole of ``u^_H``, its errors included (2.9x in a D1 run, where the agent then parked at a
+  wall whose ``u^_H`` was too high). The exact oracle ``u_H`` is in reward units already.
+- ``"affine"``: ``u_norm = (u - mean_B(u)) / std_B(u) * std_B(r_A) + mean_B(r_A)``, for a
+  surrogate whose scale means nothing (any affine change of ``u`` leaves ``u_norm`` as is).
 
-so ``lambda = 1`` weighs her expectation as much as the task reward, an unbiased human
-(``u^_H ~ r_A``) gives ``r~ ~ (1 + lambda) r_A``, and the per-step constant cannot pay the
-agent to end episodes early or late any more than ``r_A`` does. The statistics are refitted
-with ``u^_H``, so ``lambda`` keeps its meaning across refits (an affine change of ``u^_H``
-leaves ``u_norm`` unchanged).
+Either way the per-step constant cannot pay the agent to end episodes early or late any more
+than ``r_A`` does, and the statistics are refitted with ``u^_H``, so a constant shift of a
+refit never changes ``r~``; an unbiased human (``u^_H ~ r_A``) gives ``r~ ~ (1 + lambda) r_A``.
 """
 
 from __future__ import annotations
@@ -24,11 +30,18 @@ from torchrl.envs.transforms import Transform
 REWARD, TASK_REWARD = ("next", "reward"), ("next", "task_reward")
 
 
-class AffineRewardNormalizer(torch.nn.Module):
-    """Maps ``u`` to the task reward's mean and spread, with statistics fitted on a sample."""
+SPREADS = ("shift", "affine")
 
-    def __init__(self) -> None:
+
+class AffineRewardNormalizer(torch.nn.Module):
+    """Maps ``u`` to the task reward's mean (and, with ``spread="affine"``, its spread), with
+    statistics fitted on a sample."""
+
+    def __init__(self, spread: str = "shift") -> None:
         super().__init__()
+        if spread not in SPREADS:
+            raise ValueError(f"spread={spread!r} is not allowed; allowed: {list(SPREADS)}")
+        self.spread = spread
         for name, value in (("u_mean", 0.0), ("u_std", 1.0), ("r_mean", 0.0), ("r_std", 1.0)):
             self.register_buffer(name, torch.tensor(value))
 
@@ -36,9 +49,10 @@ class AffineRewardNormalizer(torch.nn.Module):
     def fit(self, u: torch.Tensor, task_reward: torch.Tensor) -> None:
         """Fits the statistics on ``u`` and ``r_A`` of the same state-actions."""
         self.u_mean.copy_(u.mean())
-        self.u_std.copy_(u.std().clamp_min(1e-6))
         self.r_mean.copy_(task_reward.mean())
-        self.r_std.copy_(task_reward.std().clamp_min(1e-6))
+        if self.spread == "affine":
+            self.u_std.copy_(u.std().clamp_min(1e-6))
+            self.r_std.copy_(task_reward.std().clamp_min(1e-6))
 
     def forward(self, u: torch.Tensor) -> torch.Tensor:
         return (u - self.u_mean) / self.u_std * self.r_std + self.r_mean
