@@ -16,6 +16,10 @@ preferences:
   model: bradley_terry
   members: 3
   selector: disagreement
+  # Christiano et al. normalise the learned reward to a fixed spread. With the reward alone
+  # (no r_A to carry the pit's -100), keeping the learned scale ("shift") walks into the pit:
+  # saturated labels learn the pit only as "bad enough" (measured: D1 seed 0, return -84.4).
+  normalizer: affine
 run_dir: runs/${method}/${domain.name}/seed${seed}
 
 hydra:

@@ -21,6 +21,9 @@ def test_the_full_plan_lists_prerequisites_first_and_names_runs_uniquely() -> No
     seen: set[str] = set()
     for run in runs:
         assert set(run.needs) <= seen, run.name
+        read = {o.split("=", 1)[1].rsplit("/", 1)[-1] for o in run.overrides
+                if o.split("=", 1)[0] in ("sac_run", "drlhp_run", "compare.sac_run", "compare.expected_run")}
+        assert read <= set(run.needs), (run.name, read - set(run.needs))  # waits for what it reads
         seen.add(run.name)
     with pytest.raises(ValueError, match=r"methods \['dqn'\] are not allowed"):
         plan(["dqn"])

@@ -76,7 +76,8 @@ def plan(methods: Sequence[str] = METHODS, domains: Sequence[str] = ("d1", "d2",
                 runs.append(Run("eps_unbiased", domain, seed, 1.0, tuple(needs),
                                 (*base, "lam=1.0", "human=unbiased", *compare)))
             if "policy_shaping" in methods:
-                runs.append(Run("policy_shaping", domain, seed, None, (name("sac"), name("drlhp")),
+                shaping_needs = [name("sac"), name("drlhp"), *[n for n in needs if n.startswith("expected")]]
+                runs.append(Run("policy_shaping", domain, seed, None, tuple(shaping_needs),
                                 (*base, f"sac_run={folder('sac')}", f"drlhp_run={folder('drlhp')}",
                                  *[c for c in compare if "expected" in c])))
     return runs

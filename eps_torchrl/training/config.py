@@ -92,8 +92,8 @@ class PreferenceConfig:
     """Steps 2-4 of Algorithm 1 (see :class:`~eps_torchrl.training.preference_hook.PreferenceSchedule`)."""
 
     segment_length: int = 10
-    queries: int = 500
-    pairs_per_query: int = 50
+    queries: int = 1500
+    pairs_per_query: int = 150
     candidates: int = 500
     query_every: int = 2000
     start_after: int = 2000

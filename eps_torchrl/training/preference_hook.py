@@ -55,8 +55,8 @@ class PreferenceSchedule:
     """When and how much to query and fit (frames count env steps)."""
 
     segment_length: int = 10
-    queries: int = 500  # total labelled pairs (the human's budget)
-    pairs_per_query: int = 50  # m pairs per round
+    queries: int = 1500  # total labelled pairs (the human's budget)
+    pairs_per_query: int = 150  # m pairs per round
     candidates: int = 500  # pairs the selector chooses from
     query_every: int = 2000
     start_after: int = 2000
