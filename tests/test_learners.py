@@ -71,15 +71,18 @@ def test_uncensored_dynamics_collapse_on_stuck_transitions() -> None:
     torch.manual_seed(0)
     td = rollout(0, steps=40).reshape(-1)
     stuck = td[(td["next", "observation"] == td["observation"]).all(-1)]
-    walls = make_navigation("d1").world.layout.wall_mask()
-    plain, censored = GaussianDynamics(2, 2), GaussianDynamics(2, 2, walls=walls)
+    world = make_navigation("d1").world
+    plain, censored = GaussianDynamics(2, 2), GaussianDynamics(2, 2, walls=world.layout.wall_mask())
     for model in (plain, censored):
         fit_dynamics(model, stuck, steps=300, batch_size=256, lr=1e-3)
+    true = world.motion.log_prob(stuck["observation"], stuck["action"], stuck["next", "observation"])
     with torch.no_grad():
         assert plain.log_prob(stuck).mean() > 5.0  # a "likelihood" above any real density here
-        assert censored.log_prob(stuck).mean() <= 0.0  # a probability: at most log 1
+        # Fitted to stays alone, the censored model learns them at least as likely as they are
+        # (the fit works through the wall mass), and a log-probability is never above 0.
+        assert true.mean() < censored.log_prob(stuck).mean() <= 0.0
     with pytest.raises(ValueError, match="walls must be a"):
-        GaussianDynamics(2, 2, walls=walls.float())
+        GaussianDynamics(2, 2, walls=world.layout.wall_mask().float())
 
 
 def test_bradley_terry_logits_are_return_differences() -> None:
