@@ -50,8 +50,16 @@ class NavigationGymEnv(gym.Env):
 
 
 def register_gym_envs() -> None:
-    """Registers ``eps_torchrl/NavD1-v0`` .. ``NavD4-v0`` (idempotent)."""
+    """Registers ``eps_torchrl/NavD1-v0`` .. ``NavD4-v0`` and the driving scenario (idempotent).
+
+    ``eps_torchrl/BrakingHighway-v0`` (dry) and ``BrakingHighwaySleet-v0`` name their entry
+    point by string, so registering needs no highway-env; making one needs the extra.
+    """
     for n in (1, 2, 3, 4):
         env_id = f"eps_torchrl/NavD{n}-v0"
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=NavigationGymEnv, kwargs={"domain": f"d{n}"})
+    for env_id, road in (("eps_torchrl/BrakingHighway-v0", "dry"), ("eps_torchrl/BrakingHighwaySleet-v0", "sleet")):
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="eps_torchrl.envs.highway.scenario:make_highway",
+                         kwargs={"road": road})

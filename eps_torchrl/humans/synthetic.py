@@ -10,127 +10,48 @@ below a score gap, skipping when neither segment meets a threshold, myopic disco
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 import torch
 import yaml
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 
 from eps_torchrl.envs.domains import load_layout
 from eps_torchrl.envs.layout import WALL, Layout
 from eps_torchrl.envs.motion import MotionModel, TerrainMotion, blocked_probability
 from eps_torchrl.envs.world import NavigationWorld
 from eps_torchrl.humans.belief import BeliefMotion, gaussian_kl
-from eps_torchrl.preferences.dataset import PreferenceDataset
+from eps_torchrl.humans.scoring import LabelerSettings, ScoringLabeler
 
 SEGMENT_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"))
 
 
-@dataclass(frozen=True)
-class LabelerSettings:
-    """How she answers. ``beta=inf`` with ``deterministic`` gives a perfectly rational oracle."""
-
-    beta: float = 1.0
-    mistake_rate: float = 0.0  # probability of flipping a strict answer
-    equal_margin: float = 0.0  # |S1 - S2| below this -> "equally good" (0.5)
-    skip_threshold: float | None = None  # max(S1, S2) below this -> skipped
-    myopic_discount: float = 1.0  # weight gamma^(k-1-t): < 1 remembers the end best
-    deterministic: bool = False  # answer by the most likely choice instead of sampling
-
-    def __post_init__(self) -> None:
-        if not self.beta > 0:
-            raise ValueError(f"beta={self.beta} must be > 0")
-        if not 0.0 <= self.mistake_rate <= 1.0:
-            raise ValueError(f"mistake_rate={self.mistake_rate} must be in [0, 1]")
-        if self.equal_margin < 0:
-            raise ValueError(f"equal_margin={self.equal_margin} must be >= 0")
-        if not 0.0 < self.myopic_discount <= 1.0:
-            raise ValueError(f"myopic_discount={self.myopic_discount} must be in (0, 1]")
-
-
-class SyntheticHuman:
+class SyntheticHuman(ScoringLabeler):
     """A simulated person who answers segment-pair queries from her believed world.
 
     Args:
         layout: the domain (gives the agent's true dynamics for the oracle).
         belief: her believed motion ``T_H`` (the true motion for an unbiased human).
-        settings: how she answers.
-        name: recorded as the annotator of her answers.
-        seed: seed of her own generator (sampled answers and mistakes).
+        settings, name, seed: as :class:`ScoringLabeler`.
     """
+
+    segment_keys = SEGMENT_KEYS
 
     def __init__(self, layout: Layout, belief: MotionModel, settings: LabelerSettings | None = None,
                  name: str = "synthetic", seed: int = 0) -> None:
+        super().__init__(settings, name, seed)
         self.layout, self.belief = layout, belief
-        self.settings = settings or LabelerSettings()
-        self.name = name
         self.world = NavigationWorld(layout)
-        self._rng = torch.Generator().manual_seed(seed)
 
     # ------------------------------------------------------------------ scores
     def step_scores(self, segments: TensorDictBase) -> torch.Tensor:
         """Per-step ``R_H + log T_H(s'|s,a)`` of segments ``[..., k]`` -> ``[..., k]``."""
-        _check_segments(segments)
+        self.check_segments(segments)
         log_t = self.belief.log_prob(segments["observation"], segments["action"],
                                      segments["next", "observation"])
         return segments["next", "reward"].squeeze(-1) + log_t
-
-    def segment_scores(self, segments: TensorDictBase) -> torch.Tensor:
-        """``S_H`` of segments ``[..., k]`` -> ``[...]`` (with her myopic weights)."""
-        per_step = self.step_scores(segments)
-        k = per_step.shape[-1]
-        gamma = self.settings.myopic_discount
-        weights = gamma ** torch.arange(k - 1, -1, -1, dtype=per_step.dtype)
-        return (per_step * weights).sum(-1)
-
-    def preference_probability(self, pairs: TensorDictBase) -> torch.Tensor:
-        """``P_H[sigma1 > sigma2]`` for pairs ``[N, 2, k]`` (before mistakes, ties, skips)."""
-        scores = self.segment_scores(pairs)
-        return torch.sigmoid(self.settings.beta * (scores[:, 0] - scores[:, 1]))
-
-    # ------------------------------------------------------------------ answers
-    def label(self, pairs: TensorDictBase) -> TensorDict:
-        """Her answers to pairs ``[N, 2, k]``.
-
-        Returns:
-            ``label`` (``mu(1)``: 1 first preferred, 0 second, 0.5 equally good),
-            ``skipped`` (bool; label is NaN there) and ``score`` ``[N, 2]``.
-        """
-        if pairs.ndim != 3 or pairs.shape[1] != 2:
-            raise ValueError(f"pairs must be shaped [N, 2, k], got {list(pairs.shape)}")
-        s = self.settings
-        scores = self.segment_scores(pairs)
-        p_first = torch.sigmoid(s.beta * (scores[:, 0] - scores[:, 1]))
-        n = p_first.shape[0]
-        if s.deterministic:
-            first = scores[:, 0] > scores[:, 1]
-        else:
-            first = torch.rand(n, generator=self._rng) < p_first
-        mistakes = torch.rand(n, generator=self._rng) < s.mistake_rate
-        first = first ^ mistakes
-        label = first.float()
-        tie = (scores[:, 0] - scores[:, 1]).abs() < s.equal_margin
-        label = torch.where(tie, torch.full_like(label, 0.5), label)
-        skipped = torch.zeros(n, dtype=torch.bool)
-        if s.skip_threshold is not None:
-            skipped = scores.max(1).values < s.skip_threshold
-        label = torch.where(skipped, torch.full_like(label, float("nan")), label)
-        return TensorDict({"label": label, "skipped": skipped, "score": scores}, batch_size=[n])
-
-    def answer(self, pairs: TensorDictBase) -> PreferenceDataset:
-        """The labeler interface of the preference recipes: her answers as a dataset."""
-        answers = self.label(pairs)
-        out = PreferenceDataset(pairs.shape[-1])
-        out.append(pairs, answers["label"], self.name, skipped=answers["skipped"])
-        return out
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"rng": self._rng.get_state()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self._rng.set_state(state["rng"])
 
     # ------------------------------------------------------------------ oracle
     @torch.no_grad()
@@ -161,12 +82,6 @@ class SyntheticHuman:
         her_stay = blocked_probability(mean_h, std_h, self.world.motion.walls)
         atom_share = p_stay * (her_stay.log() - p_stay.log())
         return reward - gaussian_kl(mean_a, std_a, mean_h, std_h) - gaussian_share + atom_share
-
-
-def _check_segments(segments: TensorDictBase) -> None:
-    missing = [k for k in SEGMENT_KEYS if k not in segments.keys(include_nested=True)]
-    if missing:
-        raise KeyError(f"segments lack key(s) {missing}; needed: {list(SEGMENT_KEYS)}")
 
 
 # ---------------------------------------------------------------------- factories
