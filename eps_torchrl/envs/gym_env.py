@@ -59,7 +59,8 @@ def register_gym_envs() -> None:
         env_id = f"eps_torchrl/NavD{n}-v0"
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=NavigationGymEnv, kwargs={"domain": f"d{n}"})
-    for env_id, road in (("eps_torchrl/BrakingHighway-v0", "dry"), ("eps_torchrl/BrakingHighwaySleet-v0", "sleet")):
+    driving = (("eps_torchrl/BrakingHighway-v0", "dry"), ("eps_torchrl/BrakingHighwaySleet-v0", "sleet"))
+    for env_id, road in driving:
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point="eps_torchrl.envs.highway.scenario:make_highway",
                          kwargs={"road": road})

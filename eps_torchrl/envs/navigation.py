@@ -40,6 +40,7 @@ class NavigationEnv(EnvBase):
     """
 
     batch_locked = True
+    FAILURE_KEY = "pit"  # the flag evaluation counts as a failure
 
     def __init__(
         self,
@@ -60,6 +61,11 @@ class NavigationEnv(EnvBase):
         self._rng = torch.Generator(device=self.device)
         self._make_specs()
         self.set_seed(seed)
+
+    @property
+    def horizon(self) -> int:
+        """Steps in one episode."""
+        return self.layout.horizon
 
     def _make_specs(self) -> None:
         n, size = self.batch_size, self.layout.size

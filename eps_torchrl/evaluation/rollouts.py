@@ -37,14 +37,15 @@ def run_episodes(
     return td
 
 
-def episode_metrics(episodes: TensorDictBase) -> dict[str, float]:
-    """Return mean/std, success and pit rates and mean length of masked episodes."""
+def episode_metrics(episodes: TensorDictBase, failure_key: str = "pit") -> dict[str, float]:
+    """Return mean/std, success and failure rates (the pit; a crash when driving) and mean
+    length of masked episodes."""
     mask = episodes[MASK]
     reward = episodes["next", "reward"].squeeze(-1)
     returns = (reward * mask).sum(1)
     ended = episodes["next", "done"].squeeze(-1) & mask
     success = (episodes["next", "success"].squeeze(-1) & ended).any(1)
-    failure = (episodes["next", "pit"].squeeze(-1) & ended).any(1)
+    failure = (episodes["next", failure_key].squeeze(-1) & ended).any(1)
     n = returns.numel()
     return {
         "return_mean": returns.mean().item(),

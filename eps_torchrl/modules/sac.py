@@ -1,4 +1,5 @@
-"""SAC actor and critic builders from TorchRL parts (TanhNormal actor, twin Q critic)."""
+"""SAC actor and critic builders from TorchRL parts: TanhNormal actor and twin Q critic for
+continuous actions; a categorical actor and a per-action Q critic for discrete ones."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.data import TensorSpec
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, OneHotCategorical, ProbabilisticActor, TanhNormal, ValueOperator
 
 OBS_KEY = "observation"
 
@@ -83,3 +84,33 @@ def make_sac_qvalue(
     """A Q critic ``Q(s, a)`` on the concatenated observation and action; SACLoss twins it."""
     return ValueOperator(_mlp(obs_dim + action_dim, 1, hidden, obs_range, device), in_keys=[obs_key, "action"],
                          out_keys=["state_action_value"])
+
+
+def make_discrete_sac_actor(
+    obs_dim: int,
+    action_spec: TensorSpec,
+    hidden: Sequence[int] = (256, 256),
+    obs_key: str = OBS_KEY,
+    obs_range: tuple[float, float] = (-1.0, 1.0),
+    device: torch.device | str = "cpu",
+) -> ProbabilisticActor:
+    """A categorical policy over a one-hot action spec (its mode is the most likely action)."""
+    n = action_spec.shape[-1]
+    module = TensorDictModule(_mlp(obs_dim, n, hidden, obs_range, device), in_keys=[obs_key],
+                              out_keys=["logits"])
+    return ProbabilisticActor(module, in_keys=["logits"], spec=action_spec,
+                              distribution_class=OneHotCategorical, return_log_prob=False,
+                              default_interaction_type="random")
+
+
+def make_discrete_sac_qvalue(
+    n_actions: int,
+    obs_dim: int,
+    hidden: Sequence[int] = (256, 256),
+    obs_key: str = OBS_KEY,
+    obs_range: tuple[float, float] = (-1.0, 1.0),
+    device: torch.device | str = "cpu",
+) -> TensorDictModule:
+    """``Q(s, .)`` for every discrete action at once (``action_value`` ``[..., n]``)."""
+    return TensorDictModule(_mlp(obs_dim, n_actions, hidden, obs_range, device), in_keys=[obs_key],
+                            out_keys=["action_value"])

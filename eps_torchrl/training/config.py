@@ -14,6 +14,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from eps_torchrl.envs.highway.domain import DrivingDomain
 from eps_torchrl.envs.layout import Layout
 from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
@@ -50,7 +51,8 @@ class SACConfig:
     lr: float = 3e-4
     hidden: list[int] = field(default_factory=lambda: [256, 256])
     alpha_init: float = 1.0
-    target_entropy: Any = "auto"  # "auto" = -|A|
+    target_entropy: Any = "auto"  # "auto" = -|A| (discrete actions: target_entropy_weight * log n)
+    target_entropy_weight: float = 0.3  # discrete actions only; TorchRL's 0.98 keeps the policy near uniform
     batch_size: int = 256
     buffer_size: int = 100_000
     updates_per_frame: float = 1.0
@@ -203,8 +205,9 @@ def _check_known_keys(cfg: DictConfig, schema: type, prefix: str = "") -> None:
             _check_known_keys(cfg[key], sub, f"{prefix}{key}.")
 
 
-def validate(cfg: DictConfig) -> Layout:
-    """Checks keys, ranges and consistency of a composed config; returns the parsed layout."""
+def validate(cfg: DictConfig) -> Layout | DrivingDomain:
+    """Checks keys, ranges and consistency of a composed config; returns the parsed domain
+    (a navigation layout, or the driving domain when ``domain.kind`` is ``driving``)."""
     _check_known_keys(cfg, _schema_of(cfg))
     if cfg.world not in WORLDS:
         raise ConfigError(f"world={cfg.world!r} is not allowed; allowed: {list(WORLDS)}")
@@ -293,4 +296,22 @@ def validate(cfg: DictConfig) -> Layout:
         raise ConfigError(f"device={cfg.device!r} is not a torch device ({err})") from err
     if torch.device(cfg.device).type == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device!r} is not available; allowed here: 'cpu'")
-    return Layout.from_dict(OmegaConf.to_container(cfg.domain, resolve=True))
+    spec = OmegaConf.to_container(cfg.domain, resolve=True)
+    if isinstance(spec, dict) and spec.get("kind") == "driving":
+        return _driving_domain(cfg, spec)
+    return Layout.from_dict(spec)
+
+
+def _driving_domain(cfg: DictConfig, spec: dict) -> DrivingDomain:
+    """The driving domain's own checks: its config, the extra it needs, what it cannot do yet."""
+    try:
+        domain = DrivingDomain.from_dict(spec)
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
+    try:
+        import highway_env  # noqa: F401
+    except ImportError as err:
+        raise ConfigError("domain=highway needs the highway extra: pip install -e '.[highway]'") from err
+    if "drlhp_run" in cfg:
+        raise ConfigError("domain=highway is not allowed for policy shaping yet; allowed: d1, d2, d3, d4")
+    return domain

@@ -90,6 +90,7 @@ class OffPolicyTrainer:
         self.history: list[dict[str, float]] = []
         self._next_eval = settings.eval_every
         self._next_ckpt = settings.checkpoint_every
+        self.failure_key = getattr(collector.env, "FAILURE_KEY", "pit")
 
     @property
     def checkpoint_path(self) -> Path:
@@ -137,22 +138,22 @@ class OffPolicyTrainer:
         self.updates += n
         return {f"train/{k}": v for k, v in zip(METRIC_NAMES, (total / n).tolist(), strict=True)}
 
-    @staticmethod
-    def _episode_stats(batch: TensorDictBase) -> dict[str, float]:
+    def _episode_stats(self, batch: TensorDictBase) -> dict[str, float]:
         done = batch["next", "done"].squeeze(-1)
         if not done.any():
             return {}
         return {
             "train/episode_success": batch["next", "success"].squeeze(-1)[done].float().mean().item(),
-            "train/episode_pit": batch["next", "pit"].squeeze(-1)[done].float().mean().item(),
+            f"train/episode_{self.failure_key}":
+                batch["next", self.failure_key].squeeze(-1)[done].float().mean().item(),
         }
 
     def evaluate(self, episodes: int | None = None, seed: int | None = None) -> tuple[dict, TensorDictBase]:
         """Deterministic episodes of the current policy on a fresh env; metrics and episodes."""
         s = self.settings
         env = self.eval_env_fn(s.eval_seed if seed is None else seed, episodes or s.eval_episodes)
-        data = run_episodes(env, self.policy, env.layout.horizon)
-        return episode_metrics(data), data
+        data = run_episodes(env, self.policy, env.horizon)
+        return episode_metrics(data, self.failure_key), data
 
     def evaluate_and_record(self) -> dict[str, float]:
         metrics, _ = self.evaluate()

@@ -20,14 +20,14 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import LazyTensorStorage, OneHot, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 
 from eps_torchrl.envs.domains import make_navigation
+from eps_torchrl.envs.highway.domain import DrivingDomain
 from eps_torchrl.envs.layout import Layout, LayoutError
 from eps_torchrl.envs.motion import MotionModel
-from eps_torchrl.envs.navigation import NavigationEnv
 from eps_torchrl.evaluation.plots import save_paths_figure
 from eps_torchrl.evaluation.rollouts import episode_metrics, episode_paths, load_trajectories, run_episodes
 from eps_torchrl.humans import make_human
@@ -35,7 +35,7 @@ from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, validate
 from eps_torchrl.training.loggers import make_logger
 from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
-from eps_torchrl.training.sac_update import SACUpdater, make_sac_loss
+from eps_torchrl.training.sac_update import SACUpdater, make_discrete_sac_loss, make_sac_loss
 from eps_torchrl.utils.atomic import atomic_write
 
 
@@ -43,7 +43,7 @@ from eps_torchrl.utils.atomic import atomic_write
 class RunSetup:
     """What :func:`prepare_run` established before any training."""
 
-    layout: Layout
+    layout: Layout | DrivingDomain  # a navigation layout or the driving domain
     run_dir: Path
     logger: Logger | None
     checkpoint: dict | None
@@ -80,20 +80,37 @@ def believed_motion(layout: Layout) -> MotionModel:
     return make_human(layout, "default").belief
 
 
-def make_training_env(cfg: DictConfig, layout: Layout) -> NavigationEnv:
-    """The batched env the collector steps (exploring starts; her believed dynamics if ``world=human``)."""
+def make_training_env(cfg: DictConfig, layout: Layout | DrivingDomain) -> EnvBase:
+    """The batched env the collector steps (exploring starts; her believed dynamics if ``world=human``).
+
+    Driving: the domain's training road, or the dry road her belief holds if ``world=human``.
+    """
+    if isinstance(layout, DrivingDomain):
+        road = "dry" if cfg.world == "human" else layout.train_road
+        return layout.make_env(road, num_envs=cfg.collect.num_envs, seed=cfg.seed)
     motion = believed_motion(layout) if cfg.world == "human" else None
     return make_navigation(layout, batch_size=cfg.collect.num_envs, seed=cfg.seed, device=cfg.device,
                            motion=motion, exploring_starts=cfg.collect.exploring_starts)
 
 
-def eval_env_factory(cfg: DictConfig, layout: Layout) -> Callable[[int, int], NavigationEnv]:
-    """``(seed, episodes) -> env`` for deterministic evaluation from the start cell."""
+def eval_env_factory(cfg: DictConfig, layout: Layout | DrivingDomain) -> Callable[[int, int], EnvBase]:
+    """``(seed, episodes) -> env`` for deterministic evaluation from the start cell (driving: its
+    evaluation road)."""
+    if isinstance(layout, DrivingDomain):
+        return lambda seed, n: layout.make_env(layout.eval_road, num_envs=n, seed=seed)
     return lambda seed, n: make_navigation(layout, batch_size=n, seed=seed, device=cfg.device)
 
 
-def make_sac(cfg: DictConfig, env: NavigationEnv) -> SACUpdater:
-    """SACLoss and its updater from ``cfg.sac`` (the acting policy is ``.loss.actor_network``)."""
+def make_sac(cfg: DictConfig, env: EnvBase) -> SACUpdater:
+    """SACLoss (DiscreteSACLoss for one-hot actions) and its updater from ``cfg.sac`` (the acting
+    policy is ``.loss.actor_network``)."""
+    if isinstance(env.action_spec_unbatched, OneHot):
+        loss = make_discrete_sac_loss(
+            obs_dim=env.observation_spec["observation"].shape[-1], action_spec=env.action_spec_unbatched,
+            hidden=tuple(cfg.sac.hidden), gamma=cfg.sac.gamma, alpha_init=cfg.sac.alpha_init,
+            target_entropy=cfg.sac.target_entropy, target_entropy_weight=cfg.sac.target_entropy_weight,
+            device=cfg.device)
+        return SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
     loss = make_sac_loss(
         obs_dim=env.observation_spec["observation"].shape[-1],
         action_spec=env.action_spec_unbatched, hidden=tuple(cfg.sac.hidden), gamma=cfg.sac.gamma,
@@ -180,7 +197,8 @@ def write_results(
     save_eval_trajectories(episodes, run_dir / "eval_trajectories.pt")
     title = (f"{cfg.method.upper()} on {setup.layout.name.upper()}: success "
              f"{metrics['success_rate']:.0%}, return {metrics['return_mean']:.1f}")
-    save_paths_figure(setup.layout, episode_paths(episodes), run_dir / "paths.png", title=title)
+    if isinstance(setup.layout, Layout):  # driving runs draw no map (their clips: benchmarks/highway_table1.py)
+        save_paths_figure(setup.layout, episode_paths(episodes), run_dir / "paths.png", title=title)
     if setup.logger is not None:
         step = int(result.get("frames", 0))
         for key in ("return_mean", "success_rate", "failure_rate"):

@@ -1,4 +1,4 @@
-"""One SAC gradient step (TorchRL SACLoss + Adam + SoftUpdate), optionally compiled."""
+"""One SAC gradient step (TorchRL SACLoss or DiscreteSACLoss + Adam + SoftUpdate), optionally compiled."""
 
 from __future__ import annotations
 
@@ -6,9 +6,15 @@ from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.objectives import SACLoss, SoftUpdate
+from torchrl.data import OneHot
+from torchrl.objectives import DiscreteSACLoss, SACLoss, SoftUpdate
 
-from eps_torchrl.modules.sac import make_sac_actor, make_sac_qvalue
+from eps_torchrl.modules.sac import (
+    make_discrete_sac_actor,
+    make_discrete_sac_qvalue,
+    make_sac_actor,
+    make_sac_qvalue,
+)
 
 METRIC_NAMES = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
 
@@ -29,6 +35,36 @@ def make_sac_loss(
                              device=device)
     loss = SACLoss(actor, qvalue, num_qvalue_nets=2, loss_function="l2", alpha_init=alpha_init,
                    target_entropy=target_entropy, action_spec=action_spec, delay_qvalue=True)
+    loss.make_value_estimator(gamma=gamma)
+    return loss
+
+
+def make_discrete_sac_loss(
+    obs_dim: int,
+    action_spec: OneHot,
+    hidden: tuple[int, ...] = (256, 256),
+    gamma: float = 0.99,
+    alpha_init: float = 1.0,
+    target_entropy: float | str = "auto",
+    target_entropy_weight: float = 0.3,
+    obs_range: tuple[float, float] = (-1.0, 1.0),
+    device: torch.device | str = "cpu",
+) -> DiscreteSACLoss:
+    """DiscreteSACLoss on a categorical actor and twin per-action critics, with learned alpha.
+
+    Its "auto" target entropy is ``target_entropy_weight * log(n)``; TorchRL's default weight
+    (0.98) asks for a nearly uniform policy, which never commits to braking or swerving, so
+    the default here is 0.3 (about 0.48 nats over five meta-actions). A number sets it directly.
+    """
+    if not 0 < target_entropy_weight <= 1:
+        raise ValueError(f"target_entropy_weight={target_entropy_weight} must be in (0, 1]")
+    n = action_spec.shape[-1]
+    actor = make_discrete_sac_actor(obs_dim, action_spec, hidden, obs_range=obs_range, device=device)
+    qvalue = make_discrete_sac_qvalue(n, obs_dim, hidden, obs_range=obs_range, device=device)
+    loss = DiscreteSACLoss(actor, qvalue, action_space=action_spec, num_actions=n, num_qvalue_nets=2,
+                           loss_function="l2", alpha_init=alpha_init, target_entropy=target_entropy,
+                           target_entropy_weight=target_entropy_weight,
+                           delay_qvalue=True)
     loss.make_value_estimator(gamma=gamma)
     return loss
 

@@ -126,6 +126,7 @@ class BrakingHighwayEnv(HighwayEnv):
         self._features = None
         return {"speed": float(self.vehicle.speed), "dry_speed": float(self.vehicle.dry_speed),
                 "crashed": bool(self.vehicle.crashed), "lead_braking": bool(self.lead.braking),
+                "success": bool(not self.vehicle.crashed and self._is_truncated()),
                 "features": np.array([features[f] for f in FEATURES], dtype=np.float32),
                 "action": action}
 
