@@ -20,9 +20,12 @@ def domain_dir() -> Path:
     return Path(str(resources.files("eps_torchrl.configs") / "domain"))
 
 
+NON_LAYOUTS = ("highway",)  # shipped domains that are not navigation layouts (the driving domain)
+
+
 def available_domains() -> list[str]:
-    """Names of the shipped layouts, e.g. ``['d1', 'd2', 'd3', 'd4']``."""
-    return sorted(p.stem for p in domain_dir().glob("*.yaml"))
+    """Names of the shipped navigation layouts, e.g. ``['d1', 'd2', 'd3', 'd4']``."""
+    return sorted(p.stem for p in domain_dir().glob("*.yaml") if p.stem not in NON_LAYOUTS)
 
 
 def load_layout(domain: str | Path | Mapping[str, Any] | Layout) -> Layout:
@@ -35,6 +38,9 @@ def load_layout(domain: str | Path | Mapping[str, Any] | Layout) -> Layout:
     if text.endswith((".yaml", ".yml")) or Path(text).is_file():
         return Layout.from_yaml(text)
     path = domain_dir() / f"{text.lower()}.yaml"
+    if text.lower() in NON_LAYOUTS:
+        raise LayoutError(f"{text!r} is the driving domain, not a navigation layout; allowed: "
+                          f"{available_domains()} (drive with eps_torchrl.envs.highway.make_highway)")
     if not path.is_file():
         raise LayoutError(
             f"unknown domain {text!r}; allowed: {available_domains()} or a path to a layout yaml"

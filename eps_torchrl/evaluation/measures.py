@@ -19,10 +19,8 @@ def explicability(human: SyntheticHuman, episodes: TensorDictBase) -> dict[str, 
     steps, so that average can fall while everything she cares about rises.
     """
     mask = episodes[MASK].float()
-    log_t = human.belief.log_prob(episodes["observation"], episodes["action"],
-                                  episodes["next", "observation"])
-    reward = episodes["next", "reward"].squeeze(-1)
-    s_h = ((reward + log_t) * mask).sum(1)
+    log_t = human.belief_log_prob(episodes)
+    s_h = (human.step_scores(episodes) * mask).sum(1)
     return {
         "explicability": s_h.mean().item(),
         "explicability_std": s_h.std(unbiased=False).item() if s_h.numel() > 1 else 0.0,

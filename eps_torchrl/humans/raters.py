@@ -23,6 +23,9 @@ from eps_torchrl.humans.scoring import LabelerSettings, ScoringLabeler
 from eps_torchrl.preferences.dataset import PreferenceDataset
 
 SEGMENT_KEYS = (("next", "features"), ("next", "speed"), ("next", "dry_speed"))
+# What a preference dataset keeps beside the navigation keys: her scores' inputs, and the
+# speed before the step (the base of the learned T^_A of the ego's speed).
+EXTRA_KEYS = ("speed", *SEGMENT_KEYS)
 BELIEFS = ("dry", "true")  # expects dry-road braking / knows how the road really brakes
 MARK_RANGE = (1, 10)
 
@@ -68,14 +71,18 @@ class SyntheticRater(ScoringLabeler):
         self.profile, self.horizon = profile, int(horizon)
         self.reward = RatedReward(profile.ratings, collision_cost)
 
-    def step_scores(self, segments: TensorDictBase) -> torch.Tensor:
-        """``R_H(features) + log N(speed'; expected speed', speed_std)`` per step ``[..., k]``."""
+    def belief_log_prob(self, segments: TensorDictBase) -> torch.Tensor:
+        """``log N(speed'; the speed she expects, speed_std)`` per step ``[..., k]``."""
         self.check_segments(segments)
         nxt = segments["next"]
         speed = nxt["speed"].reshape(nxt.batch_size)
         expected = nxt["dry_speed"].reshape(nxt.batch_size) if self.profile.belief == "dry" else speed
-        log_t = torch.distributions.Normal(expected, self.profile.speed_std).log_prob(speed)
-        return self.reward(nxt["features"].to(speed.dtype)) + log_t
+        return torch.distributions.Normal(expected, self.profile.speed_std).log_prob(speed)
+
+    def step_scores(self, segments: TensorDictBase) -> torch.Tensor:
+        """``R_H(features) + log N(speed'; expected speed', speed_std)`` per step ``[..., k]``."""
+        log_t = self.belief_log_prob(segments)
+        return self.reward(segments["next", "features"].to(log_t.dtype)) + log_t
 
     def mark_anchors(self) -> tuple[float, float]:
         """Her scores of a 1 and a 10: a whole drive of nothing she values with the motion two
@@ -112,6 +119,12 @@ def draw_profiles(n: int, seed: int = 0, belief: str = "dry", spread: float = 0.
     return profiles
 
 
+def typical_rater(profiles: Sequence[RaterProfile], belief: str = "dry") -> RaterProfile:
+    """A rater with the panel's mean ratings and middling rationality: the measures' "her"."""
+    return RaterProfile(name="typical", ratings=mean_ratings(profiles), beta=1.0, speed_std=1.0, belief=belief,
+                        mark_noise=0.0)
+
+
 def training_and_test_panels(n_train: int = 15, n_test: int = 15, seed: int = 0,
                              belief: str = "dry") -> tuple[list[RaterProfile], list[RaterProfile]]:
     """Two disjoint panels from one population (the appendix recruited 15 of each)."""
@@ -143,6 +156,7 @@ class RaterPanel:
         self.raters = [SyntheticRater(p, horizon, collision_cost, seed=seed + 1 + i)
                        for i, p in enumerate(profiles)]
         self.name = "panel"
+        self.extra_keys = EXTRA_KEYS
         self._rng = torch.Generator().manual_seed(seed)
 
     def _assign(self, n: int) -> torch.Tensor:
@@ -165,7 +179,7 @@ class RaterPanel:
     def answer(self, pairs: TensorDictBase) -> PreferenceDataset:
         """The labeler interface of the preference recipes: the panel's answers, rater by rater."""
         answers = self.label(pairs)
-        out = PreferenceDataset(pairs.shape[-1])
+        out = PreferenceDataset(pairs.shape[-1], extra_keys=EXTRA_KEYS)
         for i, rater in enumerate(self.raters):
             rows = (answers["rater"] == i).nonzero().squeeze(-1)
             if len(rows):

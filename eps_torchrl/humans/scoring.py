@@ -60,6 +60,10 @@ class ScoringLabeler(ABC):
     def step_scores(self, segments: TensorDictBase) -> torch.Tensor:
         """Per-step score of segments ``[..., k]`` -> ``[..., k]``."""
 
+    @abstractmethod
+    def belief_log_prob(self, segments: TensorDictBase) -> torch.Tensor:
+        """Her ``log T_H(s'|s,a)`` per step ``[..., k]`` (the motion part of the step score)."""
+
     def check_segments(self, segments: TensorDictBase) -> None:
         """A KeyError naming the keys ``step_scores`` needs and the segments lack."""
         missing = [k for k in self.segment_keys if k not in segments.keys(include_nested=True)]

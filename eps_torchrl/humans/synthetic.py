@@ -46,12 +46,15 @@ class SyntheticHuman(ScoringLabeler):
         self.world = NavigationWorld(layout)
 
     # ------------------------------------------------------------------ scores
+    def belief_log_prob(self, segments: TensorDictBase) -> torch.Tensor:
+        """Her ``log T_H(s'|s,a)`` per step ``[..., k]``."""
+        self.check_segments(segments)
+        return self.belief.log_prob(segments["observation"], segments["action"],
+                                    segments["next", "observation"])
+
     def step_scores(self, segments: TensorDictBase) -> torch.Tensor:
         """Per-step ``R_H + log T_H(s'|s,a)`` of segments ``[..., k]`` -> ``[..., k]``."""
-        self.check_segments(segments)
-        log_t = self.belief.log_prob(segments["observation"], segments["action"],
-                                     segments["next", "observation"])
-        return segments["next", "reward"].squeeze(-1) + log_t
+        return segments["next", "reward"].squeeze(-1) + self.belief_log_prob(segments)
 
     # ------------------------------------------------------------------ oracle
     @torch.no_grad()

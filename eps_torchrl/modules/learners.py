@@ -31,20 +31,21 @@ class _GaussianHead(nn.Module):
         self.net = EnsembleMLP(obs_dim + act_dim, 2 * out_dim, hidden, members, obs_dim, obs_range)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        raw_mean, raw_log_std = self.net(obs, action).split(self.out_dim, -1)
+        raw_mean, raw_log_std = self.net(obs, action.to(obs.dtype)).split(self.out_dim, -1)  # one-hot ints too
         # Soft clamp keeps the log-std's gradient alive at the bounds.
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(raw_log_std) + 1)
         return raw_mean, log_std
 
 
 class _DynamicsNet(_GaussianHead):
-    def __init__(self, obs_dim, act_dim, hidden, members, obs_range):
-        super().__init__(obs_dim, act_dim, obs_dim, hidden, members, obs_range)
-        self.obs_range = obs_range
+    def __init__(self, obs_dim, act_dim, target_dim, hidden, members, obs_range, target_range):
+        super().__init__(obs_dim, act_dim, target_dim, hidden, members, obs_range)
+        self.target_range = target_range
 
-    def forward(self, obs, action):
+    def forward(self, obs, action, base=None):
         delta, log_std = super().forward(obs, action)
-        mean = (obs.unsqueeze(-2) + delta).clamp(*self.obs_range)  # rescaled to the domain
+        base = obs if base is None else base
+        mean = (base.unsqueeze(-2) + delta).clamp(*self.target_range)  # rescaled to the domain
         return mean, log_std
 
 
@@ -57,22 +58,31 @@ class GaussianDynamics(TensorDictModule):
     Without, a density on such stuck transitions rewards a collapsing spread without bound.
 
     Writes ``("dynamics", "loc")`` and ``("dynamics", "log_std")``, each ``[..., E, obs_dim]``.
+
+    By default it models the next observation. ``target=("next", "speed"), base="speed"``
+    models one part of the state instead (the driving raters' belief covers the ego's speed
+    only): the mean is ``td[base] + delta`` clamped to ``target_range``.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256),
                  members: int = 1, obs_range: tuple[float, float] = (0.0, 7.0),
-                 walls: torch.Tensor | None = None) -> None:
-        super().__init__(_DynamicsNet(obs_dim, act_dim, hidden, members, obs_range),
-                         in_keys=[OBS, ACT], out_keys=[("dynamics", "loc"), ("dynamics", "log_std")])
+                 walls: torch.Tensor | None = None, target: str | tuple[str, ...] = NEXT_OBS,
+                 base: str = OBS, target_dim: int | None = None,
+                 target_range: tuple[float, float] | None = None) -> None:
+        target_dim = obs_dim if target_dim is None else target_dim
+        net = _DynamicsNet(obs_dim, act_dim, target_dim, hidden, members, obs_range, target_range or obs_range)
+        in_keys = [OBS, ACT] if base == OBS else [OBS, ACT, base]
+        super().__init__(net, in_keys=in_keys, out_keys=[("dynamics", "loc"), ("dynamics", "log_std")])
         if walls is not None and (obs_dim != 2 or walls.ndim != 2 or walls.dtype != torch.bool):
             raise ValueError(f"walls must be a [size, size] bool mask of a 2-D layout, got "
                              f"{walls.dtype} {list(walls.shape)} with obs_dim={obs_dim}")
         self.register_buffer("walls", walls, persistent=False)
+        self.target, self.base = target, base
 
     def log_prob(self, td: TensorDictBase) -> torch.Tensor:
         """``log T^_A(s'|s,a)`` ``[..., E]`` of the transitions in ``td``."""
-        mean, log_std = self.module(td[OBS], td[ACT])
-        obs, next_obs = td[OBS].unsqueeze(-2), td[NEXT_OBS].unsqueeze(-2)
+        mean, log_std = self.module(td[OBS], td[ACT], None if self.base == OBS else td[self.base])
+        obs, next_obs = td[self.base].unsqueeze(-2), td[self.target].unsqueeze(-2)
         if self.walls is not None:
             return censored_log_prob(mean, log_std.exp(), obs.expand_as(mean), next_obs.expand_as(mean),
                                      self.walls)

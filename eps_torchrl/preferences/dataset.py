@@ -34,14 +34,18 @@ def key_name(key: str | tuple[str, ...]) -> str:
     return ".".join(key) if isinstance(key, tuple) else key
 
 
-def check_pairs(pairs: TensorDictBase) -> None:
-    """Refuses anything but segment pairs ``[n, 2, k]`` carrying every key of :data:`PAIR_KEYS`."""
+def check_pairs(pairs: TensorDictBase, keys: Sequence = PAIR_KEYS) -> None:
+    """Refuses anything but segment pairs ``[n, 2, k]`` carrying every key of ``keys``."""
     if pairs.ndim != 3 or pairs.shape[1] != 2:
         raise PreferenceDataError(f"pairs must be shaped [n, 2, k], got {list(pairs.shape)}")
-    missing = [key_name(k) for k in PAIR_KEYS if k not in pairs.keys(include_nested=True)]
+    missing = [key_name(k) for k in keys if k not in pairs.keys(include_nested=True)]
     if missing:
         raise PreferenceDataError(f"pairs lack key(s) {missing}; needed: "
-                                  f"{[key_name(k) for k in PAIR_KEYS]}")
+                                  f"{[key_name(k) for k in keys]}")
+
+
+def _key(name: str) -> str | tuple[str, ...]:
+    return tuple(name.split(".")) if "." in name else name
 
 
 class PreferenceDataset:
@@ -52,8 +56,10 @@ class PreferenceDataset:
     labelling session's record is complete, and :meth:`trainable` leaves them out.
     """
 
-    def __init__(self, segment_length: int | None = None) -> None:
+    def __init__(self, segment_length: int | None = None, extra_keys: Sequence = ()) -> None:
         self.segment_length = segment_length
+        # Keys kept beside PAIR_KEYS, e.g. the driving raters' speeds and features.
+        self.extra_keys = tuple(k for k in (_key(key_name(k)) for k in extra_keys) if k not in PAIR_KEYS)
         self.pairs: TensorDict | None = None
         self.labels = torch.empty(0)
         self.skipped = torch.empty(0, dtype=torch.bool)
@@ -64,6 +70,11 @@ class PreferenceDataset:
     def __len__(self) -> int:
         return int(self.labels.numel())
 
+    @property
+    def keys(self) -> tuple:
+        """Every key a stored pair carries."""
+        return (*PAIR_KEYS, *self.extra_keys)
+
     # ------------------------------------------------------------------ growing
     def append(self, pairs: TensorDictBase, labels: torch.Tensor, annotator: str,
                skipped: torch.Tensor | None = None, when: float | torch.Tensor | None = None) -> None:
@@ -71,7 +82,7 @@ class PreferenceDataset:
 
         ``when`` is one time for all (default: now) or one per pair (seconds since the epoch).
         """
-        check_pairs(pairs)
+        check_pairs(pairs, self.keys)
         n, k = pairs.shape[0], pairs.shape[2]
         if self.segment_length is not None and k != self.segment_length:
             raise PreferenceDataError(
@@ -88,7 +99,7 @@ class PreferenceDataset:
                 f"label {bad[0].item()} is not allowed; allowed: values in [0, 1] (or NaN when skipped)")
         if not annotator or not isinstance(annotator, str):
             raise PreferenceDataError(f"annotator={annotator!r} must be a non-empty string")
-        new = pairs.select(*PAIR_KEYS).detach().cpu().to(torch.float32)
+        new = pairs.select(*self.keys).detach().cpu().to(torch.float32)
         if annotator not in self.annotators:
             self.annotators.append(annotator)
         self.pairs = new if self.pairs is None else torch.cat([self.pairs, new], 0)
@@ -108,6 +119,8 @@ class PreferenceDataset:
         """Appends every answer of ``other`` in order, keeping each one's annotator and time."""
         if other.pairs is None:
             return
+        if self.pairs is None and not self.extra_keys:  # an empty dataset takes the other's keys
+            self.extra_keys = other.extra_keys
         rows = groupby(range(len(other)), key=lambda row: int(other.annotator_ids[row]))
         for who, group in rows:  # one append per run of rows from the same annotator
             run = list(group)
@@ -129,8 +142,8 @@ class PreferenceDataset:
             raise PreferenceDataError("refusing to save an empty dataset")
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION,
                 "segment_length": self.segment_length, "annotators": self.annotators,
-                "keys": [key_name(k) for k in PAIR_KEYS]}
-        arrays = {f"pairs/{key_name(k)}": self.pairs.get(k).numpy() for k in PAIR_KEYS}
+                "keys": [key_name(k) for k in self.keys]}
+        arrays = {f"pairs/{key_name(k)}": self.pairs.get(k).numpy() for k in self.keys}
         arrays.update(labels=self.labels.numpy(), skipped=self.skipped.numpy(),
                       annotator_ids=self.annotator_ids.numpy(), times=self.times.numpy(),
                       meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
@@ -156,11 +169,10 @@ class PreferenceDataset:
             raise PreferenceDataError(
                 f"{str(path)!r} has format version {meta['format_version']}, newer than this "
                 f"library's {FORMAT_VERSION}; upgrade eps_torchrl")
-        out = cls(meta["segment_length"])
+        out = cls(meta["segment_length"], extra_keys=[_key(n) for n in meta["keys"]])
         pairs = {}
         for name in meta["keys"]:
-            key = tuple(name.split(".")) if "." in name else name
-            pairs[key] = torch.from_numpy(arrays[f"pairs/{name}"])
+            pairs[_key(name)] = torch.from_numpy(arrays[f"pairs/{name}"])
         n = arrays["labels"].shape[0]
         td = TensorDict({}, batch_size=[n, 2, meta["segment_length"]])
         for key, value in pairs.items():
@@ -178,14 +190,14 @@ class PreferenceDataset:
 
     def equals(self, other: PreferenceDataset) -> bool:
         """Exact equality of every stored value (NaN labels compare equal)."""
-        if len(self) != len(other) or self.annotators != other.annotators:
+        if len(self) != len(other) or self.annotators != other.annotators or self.keys != other.keys:
             return False
         same_labels = torch.equal(torch.nan_to_num(self.labels, nan=math.pi),
                                   torch.nan_to_num(other.labels, nan=math.pi))
         return (same_labels and torch.equal(self.skipped, other.skipped)
                 and torch.equal(self.annotator_ids, other.annotator_ids)
                 and torch.equal(self.times, other.times)
-                and all(torch.equal(self.pairs.get(k), other.pairs.get(k)) for k in PAIR_KEYS))
+                and all(torch.equal(self.pairs.get(k), other.pairs.get(k)) for k in self.keys))
 
 
 def stack_pairs(first: TensorDictBase, second: TensorDictBase, keys: Sequence = PAIR_KEYS) -> TensorDict:

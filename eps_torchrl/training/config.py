@@ -314,4 +314,13 @@ def _driving_domain(cfg: DictConfig, spec: dict) -> DrivingDomain:
         raise ConfigError("domain=highway needs the highway extra: pip install -e '.[highway]'") from err
     if "drlhp_run" in cfg:
         raise ConfigError("domain=highway is not allowed for policy shaping yet; allowed: d1, d2, d3, d4")
+    if cfg.get("oracle"):
+        raise ConfigError("oracle=true is not allowed for domain=highway (its T_A is a simulator, no closed "
+                          "form); allowed: oracle=false")
+    if "human" in cfg and cfg.human.kind not in ("default", "unbiased"):
+        raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed for domain=highway (its raters are "
+                          "synthetic); allowed: 'default', 'unbiased'")
+    if "compare" in cfg and (cfg.compare.sac_run or cfg.compare.expected_run):
+        raise ConfigError("compare.* is not allowed for domain=highway (paths are a navigation measure); "
+                          "allowed: null")
     return domain

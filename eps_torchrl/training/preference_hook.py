@@ -99,7 +99,8 @@ class PreferenceLearningHook:
                  dataset: PreferenceDataset | None = None) -> None:
         self.shaping, self.human, self.schedule = shaping, human, schedule
         self.dynamics, self.reward, self.selector = dynamics, reward, selector
-        self.dataset = dataset if dataset is not None else PreferenceDataset(schedule.segment_length)
+        self.dataset = dataset if dataset is not None else PreferenceDataset(
+            schedule.segment_length, extra_keys=getattr(human, "extra_keys", ()))
         self.asked = len(self.dataset)  # pairs sent to the labeler (people may not have answered)
         self.raw = TensorDictReplayBuffer(storage=buffer.storage, batch_size=256)  # no transform
         self.segments = segment_buffer(buffer, schedule.segment_length)

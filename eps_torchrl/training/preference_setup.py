@@ -10,8 +10,10 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.data import TensorDictReplayBuffer
 
+from eps_torchrl.envs.highway.domain import DrivingDomain
 from eps_torchrl.envs.layout import Layout
 from eps_torchrl.humans import SyntheticHuman, make_human
+from eps_torchrl.humans.scoring import ScoringLabeler
 from eps_torchrl.modules import GaussianDynamics, SurrogateReward
 from eps_torchrl.preferences import make_selector, sample_pairs
 from eps_torchrl.preferences.models import preference_accuracy
@@ -29,7 +31,7 @@ class PreferenceParts:
     """
 
     labeler: Labeler
-    human: SyntheticHuman
+    human: ScoringLabeler  # a SyntheticHuman, or the typical rater when driving
     dynamics: GaussianDynamics | None
     reward: SurrogateReward | None
     shaping: ReshapedReward
@@ -70,21 +72,58 @@ def make_labeler(cfg: DictConfig, layout: Layout, human: SyntheticHuman) -> Labe
         domain=OmegaConf.to_container(cfg.domain, resolve=True), info_path=run_dir / "labelling.json")
 
 
-def build_preference_parts(cfg: DictConfig, layout: Layout, task_weight: float) -> PreferenceParts:
-    """Human, ``T^_A`` (expectation model only), ``u^_H`` (or the oracle), shaping buffer, hook.
+def driving_panel(cfg: DictConfig, domain: DrivingDomain, seed_offset: int = 0):
+    """The training rater panel (dry-road belief; ``human=unbiased``: they know the road)."""
+    from eps_torchrl.humans.raters import RaterPanel, training_and_test_panels
 
-    ``task_weight`` is 1 for EPS (``r_A + lam u``) and 0 for DRLHP (``lam u`` alone).
+    belief = "true" if cfg.human.kind == "unbiased" else "dry"
+    train, _ = training_and_test_panels(domain.train_raters, domain.test_raters, domain.raters_seed, belief)
+    return RaterPanel(train, horizon=domain.horizon, seed=cfg.seed + seed_offset)
+
+
+def _learners(cfg: DictConfig,
+              layout: Layout | DrivingDomain) -> tuple[GaussianDynamics | None, SurrogateReward]:
+    """``T^_A`` (expectation model only) and ``u^_H`` sized for the domain.
+
+    Navigation: positions in ``[0, size]``, censored by the walls. Driving: the flat
+    kinematics (already in ``[-1, 1]``) and the one-hot meta-action; ``T^_A`` models the ego's
+    next speed, the part of the state the raters' belief is about.
     """
     p = cfg.preferences
-    obs_range = (0.0, float(layout.size))
-    human = make_human(layout, measuring_kind(cfg), seed=cfg.seed, **labeler_settings(cfg))
+    if isinstance(layout, DrivingDomain):
+        obs_dim, act_dim, obs_range = 5 * 5, 5, (-1.0, 1.0)
+        dyn_kwargs = {"target": ("next", "speed"), "base": "speed", "target_dim": 1,
+                      "target_range": (0.0, 40.0)}
+    else:
+        obs_dim, act_dim, obs_range = 2, 2, (0.0, float(layout.size))
+        dyn_kwargs = {"walls": layout.wall_mask()}
+    dynamics = None
+    if p.model == "expectation":
+        dynamics = GaussianDynamics(obs_dim, act_dim, obs_range=obs_range, **dyn_kwargs)
+    return dynamics, SurrogateReward(obs_dim, act_dim, members=p.members, obs_range=obs_range)
+
+
+def build_preference_parts(cfg: DictConfig, layout: Layout | DrivingDomain,
+                           task_weight: float) -> PreferenceParts:
+    """Human, ``T^_A`` (expectation model only), ``u^_H`` (or the oracle), shaping buffer, hook.
+
+    ``task_weight`` is 1 for EPS (``r_A + lam u``) and 0 for DRLHP (``lam u`` alone). Driving:
+    the training panel answers; the measures use its typical rater.
+    """
+    p = cfg.preferences
+    if isinstance(layout, DrivingDomain):
+        from eps_torchrl.humans.raters import SyntheticRater, typical_rater
+
+        panel = driving_panel(cfg, layout)
+        belief = "true" if cfg.human.kind == "unbiased" else "dry"
+        human = SyntheticRater(typical_rater([r.profile for r in panel.raters], belief), horizon=layout.horizon)
+    else:
+        human = make_human(layout, measuring_kind(cfg), seed=cfg.seed, **labeler_settings(cfg))
     dynamics = reward = None
     if cfg.oracle:  # the exact u_H: nothing to learn
         surrogate = lambda obs, act: human.oracle_surrogate(obs, act, samples=16)  # noqa: E731
     else:
-        if p.model == "expectation":
-            dynamics = GaussianDynamics(2, 2, obs_range=obs_range, walls=layout.wall_mask())
-        reward = SurrogateReward(2, 2, members=p.members, obs_range=obs_range)
+        dynamics, reward = _learners(cfg, layout)
         surrogate = ensemble_mean(reward, pessimism=p.pessimism)
     shaping = ReshapedReward(surrogate, lam=cfg.lam, task_weight=task_weight,
                              normalizer=AffineRewardNormalizer(p.normalizer))
@@ -95,13 +134,16 @@ def build_preference_parts(cfg: DictConfig, layout: Layout, task_weight: float) 
         dynamics_steps=p.dynamics_steps, reward_epochs=p.reward_epochs, reward_lr=p.reward_lr,
         normalizer_samples=p.normalizer_samples, model=p.model, recent_frames=p.recent_frames,
     )
-    labeler = make_labeler(cfg, layout, human) if not cfg.oracle else human
+    if isinstance(layout, DrivingDomain):
+        labeler = panel
+    else:
+        labeler = make_labeler(cfg, layout, human) if not cfg.oracle else human
     hook = PreferenceLearningHook(buffer, shaping, labeler, schedule, dynamics, reward)
     hook.selector = make_selector(p.selector, hook.logits, seed=cfg.seed)
     return PreferenceParts(labeler, human, dynamics, reward, shaping, buffer, hook)
 
 
-def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout,
+def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout | DrivingDomain,
                        run_dir: Path) -> dict[str, Any]:
     """Saves the answers and measures the model on 1,000 fresh pairs and a fresh copy of her."""
     hook = parts.hook
@@ -113,7 +155,10 @@ def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout,
     if parts.reward is not None and len(hook.dataset) and cfg.human.kind not in WEB_KINDS:
         # Held-out answers need a synthetic human; for people there is no held-out oracle.
         held_out = sample_pairs(hook.segments, 1000)
-        her = make_human(layout, measuring_kind(cfg), seed=cfg.seed + 10_000, **labeler_settings(cfg))
+        if isinstance(layout, DrivingDomain):  # the same panel, answering afresh
+            her = driving_panel(cfg, layout, seed_offset=10_000)
+        else:
+            her = make_human(layout, measuring_kind(cfg), seed=cfg.seed + 10_000, **labeler_settings(cfg))
         answers = her.label(held_out)
         keep = ~answers["skipped"]
         with torch.no_grad():
