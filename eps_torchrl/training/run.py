@@ -121,9 +121,14 @@ def make_sac(cfg: DictConfig, env: EnvBase) -> SACUpdater:
 
 
 def make_collector(env: EnvBase, policy: TensorDictModuleBase, cfg: DictConfig) -> Collector:
-    """A single-process collector of ``cfg.frames`` frames in batches over the batched env."""
+    """A single-process collector in batches over the batched env; the trainer stops it at ``cfg.frames``.
+
+    Unbounded (``total_frames=-1``) because a bounded collector closes its env as it hands out
+    the last batch, before the trainer's final checkpoint: a stateful env (the driving
+    scenes) would lose the state that checkpoint must hold.
+    """
     return Collector(
-        env, policy, frames_per_batch=cfg.collect.frames_per_batch, total_frames=cfg.frames,
+        env, policy, frames_per_batch=cfg.collect.frames_per_batch, total_frames=-1,
         init_random_frames=cfg.collect.init_random_frames, device=cfg.device,
         auto_register_policy_transforms=False,
     )

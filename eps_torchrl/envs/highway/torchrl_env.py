@@ -64,6 +64,8 @@ class DrivingEnv(TransformedEnv):
         return int(round(cfg["duration"] * cfg["policy_frequency"]))
 
     def rng_state(self) -> torch.Tensor:
+        if self.base_env.is_closed:
+            raise RuntimeError("the driving env was closed, so its scenes are gone; save before closing it")
         scenes = [{k: getattr(s, k) for k in ("road", "controlled_vehicles", "lead", "time", "steps", "done")}
                   | {"np_random": s.np_random.bit_generator.state} for s in self.scenes]
         return torch.frombuffer(bytearray(pickle.dumps(scenes)), dtype=torch.uint8)
@@ -73,6 +75,7 @@ class DrivingEnv(TransformedEnv):
             scene.np_random.bit_generator.state = saved.pop("np_random")
             for key, value in saved.items():
                 setattr(scene, key, value)
+            scene.road.np_random = scene.np_random  # one generator, shared as the scene made it
             scene.define_spaces()  # re-links the observation and action to the restored ego
 
 
