@@ -291,3 +291,15 @@ def test_highway_refuses_what_it_cannot_do(tmp_path: Path) -> None:
         validate(compose_recipe("eps_sac", tmp_path, "oracle=true"))
     with pytest.raises(ConfigError, match="human.kind='web' is not allowed for domain=highway"):
         validate(compose_recipe("eps_sac", tmp_path, "human=web"))
+
+
+def test_a_crash_costs_the_drive_it_cut_short() -> None:
+    """Crashing early does not spare a drive its bad steps: the cut-off decisions count as her worst."""
+    env = make_driving_env("sleet", seed=0)
+    idle = lambda td: td.set("action", torch.nn.functional.one_hot(torch.tensor([IDLE]), 5))
+    drive = env.rollout(30, idle)[0]  # idles into the braking lead car; stops at the crash
+    assert bool(drive["next", "crashed"][-1]) and drive.shape[0] < 30
+    rater = SyntheticRater(RaterProfile("r", mark_noise=0.0))
+    lo, hi = rater.mark_anchors()
+    assert rater.drive_score(drive) < float(rater.step_scores(drive).sum())
+    assert float(rater.mark([drive])[0]) <= 1 + 9 * (rater.drive_score(drive) - lo) / (hi - lo) + 0.5

@@ -92,11 +92,21 @@ class SyntheticRater(ScoringLabeler):
         crash = float(self.reward.weights[FEATURES.index("collision")])
         return self.horizon * (c0 - 2.0) + crash, self.horizon * (best + c0)
 
+    def drive_score(self, episode: TensorDictBase) -> float:
+        """Her summed score of a whole drive ``[T]``; the decisions a crash cut off count at her
+        1-anchor's per-step score (else crashing early would spare a drive its bad steps)."""
+        score = float(self.step_scores(episode).sum())
+        missing = self.horizon - episode.shape[0]
+        if missing > 0 and bool(episode["next", "terminated"][-1].any()):
+            c0 = -math.log(self.profile.speed_std * math.sqrt(2 * math.pi))
+            score += missing * (c0 - 2.0)
+        return score
+
     def mark(self, episodes: Sequence[TensorDictBase]) -> torch.Tensor:
-        """Her 1-10 marks of whole drives (each ``[T]``, unpadded): her summed score placed
+        """Her 1-10 marks of whole drives (each ``[T]``, unpadded): her drive score placed
         between her anchors, plus her noise, rounded."""
         lo, hi = self.mark_anchors()
-        scores = torch.tensor([float(self.step_scores(ep).sum()) for ep in episodes])
+        scores = torch.tensor([self.drive_score(ep) for ep in episodes])
         raw = 1 + 9 * (scores - lo) / (hi - lo)
         raw = raw + self.profile.mark_noise * torch.randn(len(episodes), generator=self._rng)
         return raw.round().clamp(*MARK_RANGE)

@@ -7,6 +7,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 from torchrl.modules import ProbabilisticActor
 
+from eps_torchrl.envs.highway.domain import DrivingDomain
 from eps_torchrl.envs.layout import Layout
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.run import make_sac, make_training_env
@@ -18,8 +19,9 @@ def checkpoint_of(run: str | Path) -> Path:
     return run if run.is_file() else run / "checkpoints" / "last.pt"
 
 
-def load_trained_actor(run: str | Path, layout: Layout, key: str = "run") -> ProbabilisticActor:
-    """The SAC actor of a finished run on ``layout`` (``key`` names the setting in errors)."""
+def load_trained_actor(run: str | Path, layout: Layout | DrivingDomain, key: str = "run") -> ProbabilisticActor:
+    """The SAC actor of a finished run on ``layout`` or the driving domain (``key`` names the setting
+    in errors)."""
     path = checkpoint_of(run)
     if not path.is_file():
         raise CheckpointError(f"{key}={str(run)!r}: no checkpoint at {str(path)!r}; give a run "
