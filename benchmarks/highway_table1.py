@@ -33,12 +33,12 @@ METHODS = ("eps", "sac", "drlhp")  # the appendix's column order
 APPENDIX = {"eps": (7.6, 11.0), "sac": (5.0, 11.9), "drlhp": (5.9, 9.6)}  # (rating, return)
 
 
-def plan(seeds: list[int], frames: int, lam: float, episodes: int) -> list[Run]:
-    """One run per method and seed, all on ``domain=highway``."""
+def plan(seeds: list[int], frames: int, lam: float, episodes: int, train_road: str = "sleet") -> list[Run]:
+    """One run per method and seed, all on ``domain=highway`` (tested on sleet, trained on ``train_road``)."""
     runs = []
     for seed in seeds:
-        base = ("domain=highway", f"seed={seed}", f"frames={frames}", "collect.num_envs=2",
-                f"eval.episodes={episodes}", f"eval.every={max(frames // 3, 200)}")
+        base = ("domain=highway", f"domain.train_road={train_road}", f"seed={seed}", f"frames={frames}",
+                "collect.num_envs=2", f"eval.episodes={episodes}", f"eval.every={max(frames // 3, 200)}")
         runs.append(Run("sac", "highway", seed, overrides=base))
         runs.append(Run("drlhp", "highway", seed, overrides=base))
         runs.append(Run("eps", "highway", seed, lam, overrides=(*base, f"lam={lam}")))
@@ -81,7 +81,8 @@ def orderings(summary: dict) -> dict[str, bool]:
 def markdown(summary: dict, checks: dict[str, bool], meta: dict) -> str:
     names = {"eps": f"EPS (lam {meta['lam']:g})", "sac": "SAC", "drlhp": "DRLHP"}
     lines = ["# Driving domain: appendix Table 1", "",
-             f"Sleet road; {len(meta['seeds'])} seeds x {meta['test_raters']} held-out raters; "
+             f"Trained on {meta['train_road']}, tested on sleet; {len(meta['seeds'])} seeds x "
+             f"{meta['test_raters']} held-out raters; "
              f"{meta['frames']} frames a run; {meta['episodes']} test drives a run; "
              f"measured {meta['date']} ({meta['wall_minutes']:.1f} min wall for the runs made now, "
              f"{meta['cores']} at a time).", "",
@@ -94,7 +95,7 @@ def markdown(summary: dict, checks: dict[str, bool], meta: dict) -> str:
                                                           for m in METHODS) + " |")
     lines += ["", "Orderings of the appendix, on these means:", ""]
     lines += [f"- {claim}: {'yes' if ok else '**no**'}" for claim, ok in checks.items()]
-    clips = ", ".join(f"`highway_videos/{m}.gif`" for m in METHODS)
+    clips = ", ".join(f"`{meta['stem']}_videos/{m}.gif`" for m in METHODS)
     lines += ["", f"Clips (seed {meta['seeds'][0]}, one test drive each): {clips}"]
     return "\n".join(lines) + "\n"
 
@@ -104,15 +105,19 @@ def main() -> None:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--frames", type=int, default=15000)
     ap.add_argument("--lam", type=float, default=2.0)
+    ap.add_argument("--train-road", choices=("sleet", "dry"), default="sleet",
+                    help="the road the agents learn on (tests are on sleet); dry: DESIGN.md's literal reading")
     ap.add_argument("--episodes", type=int, default=50, help="test drives per run")
-    ap.add_argument("--runs", type=Path, default=Path("runs/highway_table1"))
+    ap.add_argument("--runs", type=Path, help="run folders (default: runs/<stem>)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--num-cpus", type=int, default=2)
     ap.add_argument("--local", action="store_true", help="no Ray: run one after another here")
     ap.add_argument("--wandb", action="store_true", help="also log the clips to a W&B (offline) run")
     args = ap.parse_args()
+    stem = "highway_table1" + ("" if args.train_road == "sleet" else f"_train_{args.train_road}")
+    args.runs = args.runs or Path("runs") / stem
     domain = DrivingDomain.from_dict({})
-    runs = plan(args.seeds, args.frames, args.lam, args.episodes)
+    runs = plan(args.seeds, args.frames, args.lam, args.episodes, args.train_road)
     args.runs.mkdir(parents=True, exist_ok=True)
     already = sum((args.runs / r.name / "eval.json").is_file() for r in runs)
     print(f"{len(runs)} runs, {already} already finished; logs in {args.runs}", flush=True)
@@ -127,7 +132,8 @@ def main() -> None:
     wall = (time.perf_counter() - start) / 60
     summary = summarise(runs, results, args.runs, domain)
     checks = orderings(summary)
-    meta = {"seeds": args.seeds, "frames": args.frames, "lam": args.lam, "episodes": args.episodes,
+    meta = {"train_road": args.train_road, "seeds": args.seeds, "frames": args.frames, "lam": args.lam,
+            "episodes": args.episodes,
             "test_raters": domain.test_raters, "train_raters": domain.train_raters,
             "date": time.strftime("%Y-%m-%d"), "wall_minutes": wall, "runs_made_now": len(runs) - already,
             "cores": 1 if args.local else args.num_cpus}
@@ -141,13 +147,13 @@ def main() -> None:
         run = next(r for r in runs if r.method == method and r.seed == args.seeds[0])
         actor = load_trained_actor(args.runs / run.name, domain)
         frames = record_drive(actor, domain, domain.eval_road, seed=12345)
-        save_gif(frames, args.out / "highway_videos" / f"{method}.gif")
+        gif = save_gif(frames, args.out / f"{stem}_videos" / f"{method}.gif")
         if logger is not None:
-            log_video(logger, f"test_drive/{method}", frames)
+            log_video(logger, f"test_drive/{method}", gif)
     text = json.dumps({"summary": summary, "orderings": checks, "meta": meta}, indent=2) + "\n"
-    atomic_write(args.out / "highway_table1.json", lambda f: f.write(text.encode()))
-    table = markdown(summary, checks, meta)
-    atomic_write(args.out / "highway_table1.md", lambda f: f.write(table.encode()))
+    atomic_write(args.out / f"{stem}.json", lambda f: f.write(text.encode()))
+    table = markdown(summary, checks, {**meta, "stem": stem})
+    atomic_write(args.out / f"{stem}.md", lambda f: f.write(table.encode()))
     print(table)
 
 

@@ -64,7 +64,8 @@ def train_sac(cfg: DictConfig) -> dict:
 def main(cfg: DictConfig) -> None:
     run_cli(train_sac, cfg, lambda r: (
         f"sac {r['domain']} seed {r['seed']}: return {r['return_mean']:.1f} +- "
-        f"{r['return_std']:.1f}, success {r['success_rate']:.0%}, pit {r['failure_rate']:.0%}"))
+        f"{r['return_std']:.1f}, success {r['success_rate']:.0%}, "
+        f"{'crash' if r['domain'] == 'highway' else 'pit'} {r['failure_rate']:.0%}"))
 
 
 if __name__ == "__main__":

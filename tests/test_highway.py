@@ -272,6 +272,20 @@ def test_sac_on_highway_resumes_exactly(tmp_path: Path) -> None:
     assert resumed["domain"] == "highway" and 0.0 <= resumed["failure_rate"] <= 1.0
     for key in ("frames", "updates", "return_mean", "failure_rate"):
         assert resumed[key] == full[key], key
+    assert (tmp_path / "full" / "drive.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+
+
+def test_a_clip_reaches_the_wandb_video_panel(tmp_path: Path) -> None:
+    from eps_torchrl.evaluation.driving import log_video, save_gif
+    from eps_torchrl.training.loggers import make_logger
+
+    frames = [np.full((20, 40, 3), v, dtype=np.uint8) for v in (0, 128, 255)]
+    gif = save_gif(frames, tmp_path / "clip.gif")
+    assert not log_video(None, "drive", gif)
+    logger = make_logger("wandb", tmp_path, exp_name="clip", mode="offline", config={})
+    assert log_video(logger, "eval/drive", gif, step=1)
+    logger.experiment.finish()
+    assert list(tmp_path.rglob("media/videos/eval/*.gif"))
 
 
 def test_eps_on_highway_learns_from_the_panel(tmp_path: Path) -> None:

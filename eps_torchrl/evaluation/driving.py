@@ -7,6 +7,8 @@ each method's drives on the test road and mark them 1-10 (here: synthetic raters
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +38,8 @@ def test_marks(domain: DrivingDomain, episodes: TensorDictBase, seed: int = 0) -
 @torch.no_grad()
 def record_drive(policy: TensorDictModuleBase, domain: DrivingDomain, road: str, seed: int) -> list[np.ndarray]:
     """RGB frames of one deterministic drive of ``policy`` on ``road`` (rendered off-screen)."""
+    if not os.environ.get("XDG_RUNTIME_DIR"):  # SDL prints an error line without one (headless machines)
+        os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="sdl-runtime-")
     env = domain.make_env(road, num_envs=1, seed=seed)
     scene = env.scenes[0]
     scene.render_mode = "rgb_array"
@@ -63,12 +67,17 @@ def save_gif(frames: list[np.ndarray], path: str | Path, fps: int = 4) -> Path:
     return path
 
 
-def log_video(logger, name: str, frames: list[np.ndarray], step: int = 0, fps: int = 4) -> bool:
-    """Logs the clip to the W&B video panel when ``logger`` is TorchRL's W&B logger; else nothing."""
+def log_video(logger, name: str, gif: str | Path, step: int = 0) -> bool:
+    """Logs a saved GIF to the W&B video panel when ``logger`` is TorchRL's W&B logger; else nothing.
+
+    The file is handed to ``wandb.Video`` as is: TorchRL's ``log_video`` re-encodes arrays
+    with moviepy, which a GIF does not need.
+    """
     from torchrl.record.loggers.wandb import WandbLogger
 
     if not isinstance(logger, WandbLogger):
         return False
-    video = torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).unsqueeze(0)  # [1, T, C, H, W]
-    logger.log_video(name, video, step=step, fps=fps, format="gif")
+    import wandb
+
+    logger.experiment.log({name: wandb.Video(str(gif), format="gif")}, step=step)
     return True

@@ -1,7 +1,7 @@
 """What every recipe does around its training loop: set-up, TorchRL parts, and the outputs.
 
-A run directory holds ``eval.json``, ``paths.png``, ``eval_trajectories.pt``,
-``learning_curve.json``, ``checkpoints/last.pt`` and the logger's files.
+A run directory holds ``eval.json``, ``paths.png`` (driving: ``drive.gif``, one test drive),
+``eval_trajectories.pt``, ``learning_curve.json``, ``checkpoints/last.pt`` and the logger's files.
 """
 
 from __future__ import annotations
@@ -162,6 +162,12 @@ def finish_run(
     """
     metrics, episodes = trainer.evaluate()
     trainer.write_history()
+    if isinstance(setup.layout, DrivingDomain):  # a clip of one test drive, and the W&B video panel
+        from eps_torchrl.evaluation.driving import log_video, record_drive, save_gif
+
+        frames = record_drive(trainer.policy, setup.layout, setup.layout.eval_road, seed=cfg.eval.seed)
+        gif = save_gif(frames, setup.run_dir / "drive.gif")
+        log_video(setup.logger, "eval/drive", gif, step=trainer.frames)
     counts = {"frames": trainer.frames, "updates": trainer.updates,
               "wall_seconds": round(trainer.wall_seconds, 2)}
     return write_results(setup, cfg, metrics, episodes, {**counts, **(extra or {})}, measure)
