@@ -114,8 +114,9 @@ def main() -> None:
     ap.add_argument("--local", action="store_true", help="no Ray: run one after another here")
     ap.add_argument("--wandb", action="store_true", help="also log the clips to a W&B (offline) run")
     args = ap.parse_args()
-    stem = "highway_table1" + ("" if args.train_road == "sleet" else f"_train_{args.train_road}")
-    args.runs = args.runs or Path("runs") / stem
+    road = "" if args.train_road == "sleet" else f"_train_{args.train_road}"
+    args.runs = args.runs or Path("runs") / f"highway_table1{road}"  # SAC and DRLHP shared across lambdas
+    stem = f"highway_table1{road}" + ("" if args.lam == 2.0 else f"_lam{args.lam:g}")
     domain = DrivingDomain.from_dict({})
     runs = plan(args.seeds, args.frames, args.lam, args.episodes, args.train_road)
     args.runs.mkdir(parents=True, exist_ok=True)

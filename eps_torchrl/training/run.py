@@ -173,12 +173,18 @@ def finish_run(
     return write_results(setup, cfg, metrics, episodes, {**counts, **(extra or {})}, measure)
 
 
-def believed_world_results(trainer: OffPolicyTrainer, cfg: DictConfig, layout: Layout,
+def believed_world_results(trainer: OffPolicyTrainer, cfg: DictConfig, layout: Layout | DrivingDomain,
                            run_dir: Path) -> dict[str, Any]:
     """The policy in the human's believed world (what she expects to see), for ``world=human``.
 
-    Writes ``expected_trajectories.pt`` and ``expected_paths.png``; returns the metrics there.
+    Writes ``expected_trajectories.pt`` and ``expected_paths.png`` (driving: the dry road, no
+    figure); returns the metrics there.
     """
+    if isinstance(layout, DrivingDomain):
+        env = layout.make_env("dry", num_envs=cfg.eval.episodes, seed=cfg.eval.seed)
+        episodes = run_episodes(env, trainer.policy, layout.horizon)
+        save_eval_trajectories(episodes, run_dir / "expected_trajectories.pt")
+        return {"world": cfg.world, "believed_world": episode_metrics(episodes, env.FAILURE_KEY)}
     env = make_navigation(layout, batch_size=cfg.eval.episodes, seed=cfg.eval.seed, device=cfg.device,
                           motion=believed_motion(layout))
     episodes = run_episodes(env, trainer.policy, layout.horizon)
