@@ -84,8 +84,9 @@ def markdown(summary: dict, checks: dict[str, bool], meta: dict) -> str:
              f"Trained on {meta['train_road']}, tested on sleet; {len(meta['seeds'])} seeds x "
              f"{meta['test_raters']} held-out raters; "
              f"{meta['frames']} frames a run; {meta['episodes']} test drives a run; "
-             f"measured {meta['date']} ({meta['wall_minutes']:.1f} min wall for the runs made now, "
-             f"{meta['cores']} at a time).", "",
+             f"measured {meta['date']}: {meta['runs_made_now']} runs made now in "
+             f"{meta['wall_minutes']:.1f} min wall, {meta['cores']} at a time; the runs' own wall times sum to "
+             f"{sum(sum(summary[m]['wall_seconds']) for m in METHODS) / 60:.1f} min.", "",
              "| | " + " | ".join(names[m] for m in METHODS) + " |", "|---|" + "---|" * len(METHODS)]
     rows = (("Avg. rating (1-10)", "rating"), ("Avg. return", "return"), ("Crash rate", "crash_rate"))
     for label, key in rows:
