@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
@@ -20,6 +20,9 @@ from eps_torchrl.preferences.models import preference_accuracy
 from eps_torchrl.training.preference_hook import Labeler, PreferenceLearningHook, PreferenceSchedule
 from eps_torchrl.training.run import make_replay_buffer
 from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward, ensemble_mean
+
+if TYPE_CHECKING:  # the raters import the driving features only when driving
+    from eps_torchrl.humans.raters import RaterPanel
 
 
 @dataclass
@@ -72,7 +75,7 @@ def make_labeler(cfg: DictConfig, layout: Layout, human: SyntheticHuman) -> Labe
         domain=OmegaConf.to_container(cfg.domain, resolve=True), info_path=run_dir / "labelling.json")
 
 
-def driving_panel(cfg: DictConfig, domain: DrivingDomain, seed_offset: int = 0):
+def driving_panel(cfg: DictConfig, domain: DrivingDomain, seed_offset: int = 0) -> RaterPanel:
     """The training rater panel (dry-road belief; ``human=unbiased``: they know the road)."""
     from eps_torchrl.humans.raters import RaterPanel, training_and_test_panels
 
