@@ -323,3 +323,9 @@ def test_a_crash_costs_the_drive_it_cut_short() -> None:
     lo, hi = rater.mark_anchors()
     assert rater.drive_score(drive) < float(rater.step_scores(drive).sum())
     assert float(rater.mark([drive])[0]) <= 1 + 9 * (rater.drive_score(drive) - lo) / (hi - lo) + 0.5
+
+
+def test_the_domain_horizon_matches_the_scenario() -> None:
+    for scenario in ({}, {"duration": 10, "policy_frequency": 1}):
+        domain = DrivingDomain.from_dict({"scenario": scenario})
+        assert domain.horizon == make_driving_env("sleet", **scenario).horizon

@@ -62,7 +62,7 @@ class DrivingDomain:
 
     @property
     def horizon(self) -> int:
-        """Decisions in one drive."""
+        """Decisions in one drive (the defaults are the scenario's, read without importing highway-env)."""
         duration = self.scenario.get("duration", 15)
         return int(round(duration * self.scenario.get("policy_frequency", 2)))
 
