@@ -60,7 +60,9 @@ def summarise(runs: list[Run], results: dict, root: Path, domain: DrivingDomain)
             "rating_mean": float(np.mean(per_rater)), "rating_std": float(np.std(per_rater)),
             "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
             "crash_rate_mean": float(np.mean(crashes)), "crash_rate_std": float(np.std(crashes)),
-            "explicability_mean": float(np.mean([results[r.name].get("explicability", np.nan) for r in mine])),
+            # SAC's eval.json has no explicability (its recipe has no human): None, not NaN, in the JSON
+            "explicability_mean": (float(np.mean([results[r.name]["explicability"] for r in mine]))
+                                   if all("explicability" in results[r.name] for r in mine) else None),
             "seeds": [r.seed for r in mine], "returns": returns, "crash_rates": crashes,
             "wall_seconds": [results[r.name]["wall_seconds"] for r in mine],
         }

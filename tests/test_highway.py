@@ -322,7 +322,8 @@ def test_a_crash_costs_the_drive_it_cut_short() -> None:
     rater = SyntheticRater(RaterProfile("r", mark_noise=0.0))
     lo, hi = rater.mark_anchors()
     assert rater.drive_score(drive) < float(rater.step_scores(drive).sum())
-    assert float(rater.mark([drive])[0]) <= 1 + 9 * (rater.drive_score(drive) - lo) / (hi - lo) + 0.5
+    unpadded = min(max(round(1 + 9 * (float(rater.step_scores(drive).sum()) - lo) / (hi - lo)), 1), 10)
+    assert float(rater.mark([drive])[0]) < unpadded  # the padding, not rounding, lowers her mark
 
 
 def test_the_domain_horizon_matches_the_scenario() -> None:

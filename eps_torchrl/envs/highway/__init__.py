@@ -13,15 +13,16 @@ from eps_torchrl.envs.highway.features import (
     FeatureScales,
     RatedReward,
     check_ratings,
+    step_features,
 )
 
 _NEEDS_HIGHWAY = {
     "BrakingHighwayEnv": "scenario", "make_highway": "scenario", "ROADS": "scenario",
-"NumpyKinematics": "observation",
-    "BrakingLeadVehicle": "vehicles", "FrictionVehicle": "vehicles", "step_features": "features",
+    "NumpyKinematics": "observation", "BrakingLeadVehicle": "vehicles", "FrictionVehicle": "vehicles",
 }
 
-__all__ = ["DEFAULT_RATINGS", "FEATURES", "FeatureScales", "RatedReward", "check_ratings", *_NEEDS_HIGHWAY]
+__all__ = ["DEFAULT_RATINGS", "FEATURES", "FeatureScales", "RatedReward", "check_ratings", "step_features",
+           *_NEEDS_HIGHWAY]
 
 
 def __getattr__(name: str):

@@ -39,8 +39,8 @@ def step_features(env, scales: FeatureScales = FeatureScales()) -> dict[str, flo
     others = [v for v in road.vehicles if v is not ego
               and abs(ego.lane_distance_to(v)) < scales.neighbour_range]
     mismatch = 0.0 if not others else abs(forward - np.mean([v.speed * np.cos(v.heading) for v in others]))
-    lateral = ego.lane.local_coordinates(ego.position)[1]
-    half_width = ego.lane.width_at(ego.lane.local_coordinates(ego.position)[0]) / 2
+    longitudinal, lateral = ego.lane.local_coordinates(ego.position)
+    half_width = ego.lane.width_at(longitudinal) / 2
     return {
         "speed": float(np.clip(forward / scales.speed_max, 0.0, 1.0)),
         "distance": float(np.clip(gap / scales.safe_gap, 0.0, 1.0)),
