@@ -3,10 +3,16 @@
 Segments are random-action slices from exploring-start rollouts, or with ``--buffer`` slices
 of a recipe checkpoint's replay buffer (as Algorithm 1 queries them); the domain's default
 synthetic human labels ``--queries`` training pairs and 1,000 held-out pairs; ``T^_A`` is
-fitted first, then each reward model on the same labels. Prints and writes JSON.
+fitted first, then each reward model on its labels. Prints and writes JSON.
+
+With ``--selector entropy`` (or ``disagreement``) the ``--queries`` labels are asked in
+``--rounds`` equal rounds: the first uniformly from a pool of ``--pool`` unlabelled candidate
+pairs, each later one by the selector over the pool's rest, scored by the model refitted on
+the labels so far (each model picks its own queries; only the chosen pairs are labelled).
 
     python benchmarks/preference_accuracy.py [--domain d1] [--queries 500] [--epochs 100]
     python benchmarks/preference_accuracy.py --buffer runs/sac/d1/seed0/checkpoints/last.pt
+    python benchmarks/preference_accuracy.py --buffer … --selector entropy --rounds 5
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.humans import make_human
 from eps_torchrl.modules import GaussianDynamics, SurrogateReward
-from eps_torchrl.preferences import sample_pairs, segment_buffer
+from eps_torchrl.preferences import make_selector, sample_pairs, segment_buffer
 from eps_torchrl.preferences.models import expectation_logits, preference_accuracy
 from eps_torchrl.training.checkpoint import load_checkpoint
 from eps_torchrl.training.fit import (
@@ -30,6 +36,7 @@ from eps_torchrl.training.fit import (
     expectation_pair_logits,
     fit_dynamics,
     fit_reward,
+    with_log_t_hat,
 )
 
 
@@ -50,6 +57,34 @@ def buffer_pairs(checkpoint: Path, k: int):
     return lambda n: sample_pairs(segments, n)
 
 
+def ask_and_fit(name: str, pool, human, dynamics, size: float, args: argparse.Namespace):
+    """Labels ``args.queries`` pool pairs in ``args.rounds`` rounds and fits ``name``'s model
+    on them (refitted from scratch each round); returns the logits function and, per round,
+    the number of labels."""
+    g = torch.Generator().manual_seed(args.seed)
+    per_round = args.queries // args.rounds
+    chosen = torch.randperm(pool.shape[0], generator=g)[:per_round]
+    labels = human.label(pool[chosen])["label"]
+    counts = []
+    for r in range(args.rounds):
+        reward = SurrogateReward(2, 2, obs_range=(0.0, size), members=args.members)
+        if name == "expectation":
+            logits = lambda pairs, m=reward: expectation_pair_logits(m, dynamics, pairs)
+        else:
+            logits = lambda pairs, m=reward: bradley_terry_pair_logits(m, pairs)
+        fit_reward(reward, logits, pool[chosen], labels, epochs=args.epochs, lr=1e-3, seed=args.seed)
+        counts.append(int(chosen.shape[0]))
+        if r + 1 == args.rounds:
+            return logits, counts
+        rest = torch.ones(pool.shape[0], dtype=torch.bool)
+        rest[chosen] = False
+        rest = rest.nonzero().squeeze(-1)
+        picked = rest[make_selector(args.selector, logits, seed=args.seed + r)(pool[rest], per_round)]
+        chosen = torch.cat([chosen, picked])
+        labels = torch.cat([labels, human.label(pool[picked])["label"]])
+    raise AssertionError("unreachable")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--domain", default="d1")
@@ -58,25 +93,38 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--buffer", type=Path, default=None, help="a recipe checkpoint to slice")
+    ap.add_argument("--selector", default="uniform", choices=["uniform", "entropy", "disagreement"])
+    ap.add_argument("--rounds", type=int, default=1, help="rounds the queries are asked in")
+    ap.add_argument("--pool", type=int, default=5000, help="unlabelled candidate pairs (with --rounds > 1)")
+    ap.add_argument("--members", type=int, default=1, help="reward ensemble size")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/preference_accuracy.json"))
     args = ap.parse_args()
+    if args.rounds < 1 or args.queries % args.rounds:
+        ap.error(f"--rounds={args.rounds} must be >= 1 and divide --queries={args.queries}")
+    if args.rounds == 1:
+        args.pool = args.queries  # one round of uniform queries: the pool is the training set
+    elif args.selector == "uniform":
+        ap.error("--rounds > 1 needs --selector entropy or disagreement")
+    if args.selector == "disagreement" and args.members < 2:
+        ap.error("--selector disagreement needs --members >= 2")
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     human = make_human(args.domain, seed=args.seed)
+    size = float(human.layout.size)
     if args.buffer is None:
-        train = random_pairs(args.domain, args.queries, args.segment, args.seed)
+        pool = random_pairs(args.domain, args.pool, args.segment, args.seed)
         test = random_pairs(args.domain, 1000, args.segment, args.seed + 1)
     else:
         draw = buffer_pairs(args.buffer, args.segment)
-        train, test = draw(args.queries), draw(1000)
-    y_train, y_test = human.label(train)["label"], human.label(test)["label"]
+        pool, test = draw(args.pool), draw(1000)
+    y_test = human.label(test)["label"]
     p = human.preference_probability(test)
-    dynamics = GaussianDynamics(2, 2, obs_range=(0.0, float(human.layout.size)),
-                                walls=human.layout.wall_mask())
+    dynamics = GaussianDynamics(2, 2, obs_range=(0.0, size), walls=human.layout.wall_mask())
     transitions = make_navigation(args.domain, batch_size=256, seed=args.seed + 2,
                                   exploring_starts=1.0).rollout(80, break_when_any_done=False)
     t0 = time.perf_counter()
     fit_dynamics(dynamics, transitions, steps=3000)
+    pool, test = with_log_t_hat(dynamics, pool), with_log_t_hat(dynamics, test)
     oracle_u = human.oracle_surrogate(test["observation"], test["action"])
     true_log_t = human.world.motion.log_prob(test["observation"], test["action"],
                                              test["next", "observation"])
@@ -84,20 +132,17 @@ def main() -> None:
                                                      true_log_t), y_test)
     result = {"domain": args.domain, "queries": args.queries, "segment": args.segment,
               "segments_from": str(args.buffer) if args.buffer else "random actions",
+              "selector": args.selector, "rounds": args.rounds, "pool": args.pool,
+              "members": args.members, "seed": args.seed,
               "epochs": args.epochs, "dynamics_fit_s": round(time.perf_counter() - t0, 1),
               "human_self_consistency": round(torch.maximum(p, 1 - p).mean().item(), 4),
               "oracle_ceiling": round(ceiling, 4)}
     for name in ("expectation", "bradley_terry"):
-        reward = SurrogateReward(2, 2, obs_range=(0.0, float(human.layout.size)))
-        if name == "expectation":
-            logits = lambda pairs, r=reward: expectation_pair_logits(r, dynamics, pairs)
-        else:
-            logits = lambda pairs, r=reward: bradley_terry_pair_logits(r, pairs)
         t0 = time.perf_counter()
-        fit_reward(reward, logits, train, y_train, epochs=args.epochs, lr=1e-3, seed=args.seed)
+        logits, counts = ask_and_fit(name, pool, human, dynamics, size, args)
         with torch.no_grad():
             acc = preference_accuracy(logits(test), y_test)
-        result[name] = {"heldout_accuracy": round(acc, 4),
+        result[name] = {"heldout_accuracy": round(acc, 4), "labels": counts[-1],
                         "fit_s": round(time.perf_counter() - t0, 1)}
     print(json.dumps(result, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
