@@ -120,6 +120,23 @@ def test_affine_normalisation_keeps_lambda_meaning_across_refits() -> None:
     assert u.std().item() == pytest.approx(task.std().item(), rel=1e-3)
 
 
+def test_center_normalisation_has_zero_mean_whatever_the_task_reward() -> None:
+    """``center``: ``u_norm`` averages 0 over the sample (not ``r_A``'s mean), keeps the
+    learned scale, and a refit that moves ``u`` by a constant leaves ``r~`` unchanged."""
+    raw = filled_buffer(800).storage[:100].reshape(-1)
+    raw["next", "reward"] += 5.0  # an agent that makes progress: mean r_A well above 0
+    a = ReshapedReward(surrogate_of(3.0, 0.0), lam=2.0, normalizer=AffineRewardNormalizer("center"))
+    b = ReshapedReward(surrogate_of(3.0, 40.0), lam=2.0, normalizer=AffineRewardNormalizer("center"))
+    a.refit(raw)
+    b.refit(raw)
+    assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
+    raw_u = surrogate_of(3.0, 0.0)(raw["observation"], raw["action"])
+    u = a.normalizer(raw_u)
+    assert u.mean().item() == pytest.approx(0.0, abs=1e-4)
+    assert raw["next", "reward"].mean().item() > 3.0  # so "shift" would have moved it there
+    assert u.std().item() == pytest.approx(raw_u.std().item(), rel=1e-4)
+
+
 def test_shift_normalisation_keeps_the_learned_scale_and_absorbs_constants() -> None:
     """The default: a refit that only moves ``u`` by a constant leaves ``r~`` unchanged, the
     mean matches ``r_A``'s, and the scale the preference model learned is kept."""
@@ -134,7 +151,8 @@ def test_shift_normalisation_keeps_the_learned_scale_and_absorbs_constants() -> 
     u = a.normalizer(raw_u)
     assert u.mean().item() == pytest.approx(raw["next", "reward"].mean().item(), abs=1e-3)
     assert u.std().item() == pytest.approx(raw_u.std().item(), rel=1e-4)
-    with pytest.raises(ValueError, match="spread='std' is not allowed; allowed: \\['shift', 'affine'\\]"):
+    allowed = "\\['shift', 'affine', 'center'\\]"
+    with pytest.raises(ValueError, match=f"spread='std' is not allowed; allowed: {allowed}"):
         AffineRewardNormalizer("std")
 
 

@@ -103,7 +103,7 @@ class PreferenceConfig:
     reward_epochs: int = 20
     reward_lr: float = 1e-3
     normalizer_samples: int = 4096
-    normalizer: str = "shift"  # shift (keep u's learned scale) | affine (match r_A's spread too)
+    normalizer: str = "shift"  # shift (u's mean to r_A's, scale kept) | affine (spread too) | center (mean 0)
     model: str = "expectation"  # expectation (EPS) | bradley_terry (DRLHP)
     members: int = 1  # reward ensemble size
     selector: str = "entropy"  # uniform | entropy | disagreement

@@ -13,6 +13,13 @@ term is in nats). Two normalisations, chosen with ``spread``:
   wall whose ``u^_H`` was too high). The exact oracle ``u_H`` is in reward units already.
 - ``"affine"``: ``u_norm = (u - mean_B(u)) / std_B(u) * std_B(r_A) + mean_B(r_A)``, for a
   surrogate whose scale means nothing (any affine change of ``u`` leaves ``u_norm`` as is).
+- ``"center"``: ``u_norm = u - mean_B(u)`` (FORMULATION's zero mean, the learned scale kept).
+  Where the agent makes progress on average, ``mean_B(r_A) > 0`` and ``"shift"`` makes a
+  standing step's ``r~`` positive wherever ``u^_H`` is above its mean: measured on D3, a
+  learned-EPS agent parked at a wall above the goal earning ``r~ = -1 + 2.08`` a step, whose
+  bootstrapped value ``1.08 / (1 - gamma) = 108`` beats the goal's +100. Centring removes
+  that pay, at the price of ``r~ ~ (1 + lambda) r_A - lambda mean_B(r_A)`` for an unbiased
+  human (a per-step cost that favours shorter episodes).
 
 Either way the per-step constant cannot pay the agent to end episodes early or late any more
 than ``r_A`` does, and the statistics are refitted with ``u^_H``, so a constant shift of a
@@ -30,7 +37,7 @@ from torchrl.envs.transforms import Transform
 REWARD, TASK_REWARD = ("next", "reward"), ("next", "task_reward")
 
 
-SPREADS = ("shift", "affine")
+SPREADS = ("shift", "affine", "center")
 
 
 class AffineRewardNormalizer(torch.nn.Module):
@@ -49,7 +56,7 @@ class AffineRewardNormalizer(torch.nn.Module):
     def fit(self, u: torch.Tensor, task_reward: torch.Tensor) -> None:
         """Fits the statistics on ``u`` and ``r_A`` of the same state-actions."""
         self.u_mean.copy_(u.mean())
-        self.r_mean.copy_(task_reward.mean())
+        self.r_mean.copy_(0.0 if self.spread == "center" else task_reward.mean())
         if self.spread == "affine":
             self.u_std.copy_(u.std().clamp_min(1e-6))
             self.r_std.copy_(task_reward.std().clamp_min(1e-6))
