@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from eps_torchrl.envs import make_navigation
-from eps_torchrl.evaluation.measures import comparisons, path_distance, win_rate
+from eps_torchrl.envs.layout import Region
+from eps_torchrl.evaluation.measures import comparisons, path_distance, pit_clearance, win_rate
 from eps_torchrl.evaluation.rollouts import MASK, episode_paths, run_episodes
 from eps_torchrl.humans import make_human
 from eps_torchrl.training.run import save_eval_trajectories
@@ -28,6 +29,19 @@ def test_win_rate_is_a_half_against_itself_and_favours_what_she_expects() -> Non
     steps = int(min(a[MASK][0].sum(), b[MASK][0].sum()))
     s_a, s_b = (human.step_scores(ep[0, :steps]).sum() for ep in (a, b))
     assert win_rate(human, a[:1], b[:1]) == pytest.approx(torch.sigmoid(s_a - s_b).item(), rel=1e-5)
+
+
+def test_pit_clearance_measures_the_closest_approach_to_the_pit_area() -> None:
+    pit = Region(2, 4, 4, 5)  # D1's pit: cells x 2..4, y 4..5, i.e. the area [2, 5] x [4, 6]
+    below = torch.tensor([[1.0, 1.0], [3.0, 3.5], [5.5, 3.0]])  # passes 0.5 under it
+    corner = torch.tensor([[5.3, 3.6]])  # 0.3 right of and 0.4 below its corner (5, 4)
+    inside = torch.tensor([[1.0, 1.0], [3.0, 4.2]])
+    assert pit_clearance([below], pit) == pytest.approx(0.5)
+    assert pit_clearance([corner], pit) == pytest.approx(0.5)
+    assert pit_clearance([inside], pit) == 0.0
+    assert pit_clearance([below, inside], pit) == pytest.approx(0.25)
+    with pytest.raises(ValueError, match="at least one path"):
+        pit_clearance([], pit)
 
 
 def test_path_distance_is_zero_to_itself_and_follows_a_shift() -> None:

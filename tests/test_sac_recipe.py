@@ -12,6 +12,9 @@ import torch
 from helpers import REPO, load_recipe
 from hydra import compose, initialize_config_dir
 
+from eps_torchrl.envs.domains import load_layout
+from eps_torchrl.evaluation.measures import pit_clearance
+from eps_torchrl.evaluation.rollouts import episode_paths
 from eps_torchrl.training.run import load_eval_trajectories
 
 sac = load_recipe("sac")
@@ -38,6 +41,8 @@ def test_tiny_run_writes_the_recipe_contract(tmp_path: Path, logger: str) -> Non
     assert saved["episodes"] == 8 and 0.0 <= saved["success_rate"] <= 1.0
     episodes = load_eval_trajectories(run / "eval_trajectories.pt")
     assert episodes.batch_size == torch.Size([8, 50]) and "mask" in episodes.keys()
+    pit = load_layout("d1").pit
+    assert saved["pit_clearance"] == pytest.approx(pit_clearance(episode_paths(episodes), pit))
     assert (run / "paths.png").stat().st_size > 1000
     assert (run / "checkpoints" / "last.pt").is_file()
     curve = json.loads((run / "learning_curve.json").read_text())

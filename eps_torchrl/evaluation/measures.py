@@ -7,6 +7,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 
+from eps_torchrl.envs.layout import Region
 from eps_torchrl.evaluation.rollouts import MASK, episode_paths, load_trajectories, run_folder
 from eps_torchrl.humans.synthetic import SyntheticHuman
 
@@ -53,6 +54,18 @@ def path_distance(paths: list[torch.Tensor], reference: list[torch.Tensor]) -> f
     a, b = torch.cat(paths), torch.cat(reference)
     d = torch.cdist(a.double(), b.double())
     return 0.5 * (d.min(1).values.mean() + d.min(0).values.mean()).item()
+
+
+def pit_clearance(paths: list[torch.Tensor], pit: Region) -> float:
+    """Closest approach of each path to the pit's area (0 if it enters), averaged over paths,
+    in cells: how far a method keeps from the pit (appendix D3: EPS keeps further than SAC)."""
+    if not paths:
+        raise ValueError("pit_clearance needs at least one path")
+    lo = torch.tensor([pit.x0, pit.y0], dtype=torch.float64)
+    hi = torch.tensor([pit.x1 + 1, pit.y1 + 1], dtype=torch.float64)  # cells are [x, x + 1)
+    closest = [((lo - p.double()).clamp_min(0) + (p.double() - hi).clamp_min(0)).norm(dim=-1).min()
+               for p in paths]
+    return torch.stack(closest).mean().item()
 
 
 def comparisons(human: SyntheticHuman, episodes: TensorDictBase, sac_run: str | Path | None = None,

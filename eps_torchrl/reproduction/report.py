@@ -26,7 +26,8 @@ from eps_torchrl.evaluation.rollouts import episode_paths, load_trajectories  # 
 from eps_torchrl.reproduction.grid import Run  # noqa: E402
 
 COLUMNS = ("return_mean", "success_rate", "failure_rate", "explicability", "win_rate_vs_sac",
-           "path_distance_to_sac", "path_distance_to_expected", "preference_accuracy", "wall_seconds")
+           "pit_clearance", "path_distance_to_sac", "path_distance_to_expected", "preference_accuracy",
+           "wall_seconds")
 COLOURS = {"sac": "tab:blue", "expected": "tab:purple", "drlhp": "tab:orange", "eps": "tab:green",
            "eps_oracle": "darkgreen", "eps_unbiased": "tab:olive", "policy_shaping": "tab:red"}
 
@@ -84,8 +85,8 @@ def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[s
 
 def markdown(summary: dict[str, Any]) -> str:
     """The table of :func:`summarise` as markdown (mean ± std over seeds)."""
-    shown = ("return_mean", "success_rate", "explicability", "win_rate_vs_sac", "path_distance_to_sac",
-             "path_distance_to_expected", "preference_accuracy")
+    shown = ("return_mean", "success_rate", "explicability", "win_rate_vs_sac", "pit_clearance",
+             "path_distance_to_sac", "path_distance_to_expected", "preference_accuracy")
     lines = ["| domain | method | lambda | seeds | " + " | ".join(shown) + " |",
              "|" + "---|" * (4 + len(shown))]
     for row in summary["rows"]:

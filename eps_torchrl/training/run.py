@@ -28,6 +28,7 @@ from eps_torchrl.envs.domains import make_navigation
 from eps_torchrl.envs.highway.domain import DrivingDomain
 from eps_torchrl.envs.layout import Layout, LayoutError
 from eps_torchrl.envs.motion import MotionModel
+from eps_torchrl.evaluation.measures import pit_clearance
 from eps_torchrl.evaluation.plots import save_paths_figure
 from eps_torchrl.evaluation.rollouts import episode_metrics, episode_paths, load_trajectories, run_episodes
 from eps_torchrl.humans import make_human
@@ -201,6 +202,8 @@ def write_results(
 ) -> dict[str, Any]:
     """Writes a run's eval.json, eval_trajectories.pt and paths.png from its evaluation episodes."""
     metrics = dict(metrics)
+    if isinstance(setup.layout, Layout) and setup.layout.pit is not None:
+        metrics["pit_clearance"] = pit_clearance(episode_paths(episodes), setup.layout.pit)
     if measure is not None:
         metrics.update(measure(episodes))
     counts = {k: extra[k] for k in ("frames", "updates", "wall_seconds") if k in extra}
