@@ -3,7 +3,7 @@
 Preferences between equal-length segments fix ``u^_H`` only up to an added constant per
 step. Its scale, however, is fixed by the preference model: the logit is in the units of her
 score ``beta * S_H`` (``R_H`` plus log-likelihoods, where the expectation model's ``log T^_A``
-term is in nats). Two normalisations, chosen with ``spread``:
+term is in nats). Three normalisations, chosen with ``spread``:
 
 - ``"shift"`` (default): ``u_norm = u - mean_B(u) + mean_B(r_A)`` over the replay buffer's
   state-actions. The learned scale is kept: preferences saturate on rare, decisive events
@@ -15,15 +15,18 @@ term is in nats). Two normalisations, chosen with ``spread``:
   surrogate whose scale means nothing (any affine change of ``u`` leaves ``u_norm`` as is).
 - ``"center"``: ``u_norm = u - mean_B(u)`` (FORMULATION's zero mean, the learned scale kept).
   Where the agent makes progress on average, ``mean_B(r_A) > 0`` and ``"shift"`` makes a
-  standing step's ``r~`` positive wherever ``u^_H`` is above its mean: measured on D3, a
-  learned-EPS agent parked at a wall above the goal earning ``r~ = -1 + 2.08`` a step, whose
-  bootstrapped value ``1.08 / (1 - gamma) = 108`` beats the goal's +100. Centring removes
-  that pay, at the price of ``r~ ~ (1 + lambda) r_A - lambda mean_B(r_A)`` for an unbiased
-  human (a per-step cost that favours shorter episodes).
+  standing step's ``r~`` positive wherever ``u^_H`` is above its mean: measured on D3 (seed
+  0, lambda 1), a learned-EPS agent parked at a wall above the goal earning
+  ``r~ = -1 + 2.08`` a step, whose bootstrapped value ``1.08 / (1 - gamma) = 108`` beats the
+  goal's +100; with ``"center"`` the same run reaches the goal. It does not stop a loop whose
+  learned rewards are off asymmetrically (D1 seed 2: an up step's ``u_norm`` +8.4 where the
+  oracle's is +3.2, the down step's -5.0 against -6.2). For an unbiased human it gives
+  ``r~ ~ (1 + lambda) r_A - lambda mean_B(r_A)``, a per-step cost that favours short episodes.
 
-Either way the per-step constant cannot pay the agent to end episodes early or late any more
-than ``r_A`` does, and the statistics are refitted with ``u^_H``, so a constant shift of a
-refit never changes ``r~``; an unbiased human (``u^_H ~ r_A``) gives ``r~ ~ (1 + lambda) r_A``.
+The statistics are refitted with ``u^_H``, so a constant shift of a refit never changes
+``r~``. With ``"shift"`` or ``"affine"`` an unbiased human (``u^_H ~ r_A``) gives
+``r~ ~ (1 + lambda) r_A``, and on average over the buffer the constant pays no more for ending
+episodes early or late than ``r_A`` does; state by state it can (the D3 case above).
 """
 
 from __future__ import annotations
