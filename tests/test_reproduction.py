@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from eps_torchrl.reproduction import METHODS, figures, markdown, plan, run_local, spearman, summarise
+from eps_torchrl.reproduction import METHODS, Run, figures, markdown, plan, run_local, spearman, summarise
 
 TINY = ("frames=400", "collect.frames_per_batch=100", "collect.num_envs=4", "collect.init_random_frames=200",
         "sac.hidden=[32,32]", "sac.batch_size=32", "sac.buffer_size=2000", "eval.episodes=8",
@@ -35,6 +35,23 @@ def test_spearman_matches_known_values() -> None:
     assert spearman([0, 0, 1, 1], [1, 2, 3, 4]) == pytest.approx(0.894, abs=1e-3)
 
 
+def test_lambda_trends_are_reported_for_learned_and_oracle_eps_separately() -> None:
+    runs = [Run(m, "d2", 0, lam) for m in ("eps", "eps_oracle") for lam in (0.0, 1.0, 3.0)]
+    runs.append(Run("sac", "d2", 0))
+    ret = {"eps": [140.0, 120.0, 130.0], "eps_oracle": [141.0, 139.0, 137.0]}
+    expl = {"eps": [150.0, 140.0, 160.0], "eps_oracle": [150.0, 155.0, 160.0]}
+    results = {r.name: {"return_mean": ret[r.method][i % 3], "explicability": expl[r.method][i % 3]}
+               for i, r in enumerate(runs[:6])}
+    results["sac_d2_seed0"] = {"return_mean": 141.0}
+    trends = summarise(runs, results)["lambda_trends"]["d2"]
+    assert trends["eps_oracle"] == {"spearman_lam_return": pytest.approx(-1.0),
+                                    "spearman_lam_explicability": pytest.approx(1.0), "runs": 3}
+    assert trends["eps"]["spearman_lam_return"] == pytest.approx(-0.5)
+    assert trends["eps"]["spearman_lam_explicability"] == pytest.approx(0.5)
+    table = markdown(summarise(runs, results))
+    assert "| d2 | eps_oracle | 3 | -1.00 | 1.00 |" in table and "| d2 | eps | 3 | -0.50 | 0.50 |" in table
+
+
 def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Path) -> None:
     methods = [m for m in METHODS if m not in ("eps_oracle", "eps_unbiased")]
     runs = plan(methods, ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=TINY)
@@ -44,7 +61,7 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     eps = results["eps_d1_lam1_seed0"]
     assert {"win_rate_vs_sac", "path_distance_to_sac", "path_distance_to_expected"} <= set(eps)
     summary = summarise(runs, results)
-    assert "d1" in summary["lambda_trends"]
+    assert set(summary["lambda_trends"]["d1"]) == {"eps"}  # no oracle runs in this grid
     table = markdown(summary)
     assert "| d1 | eps | 1 | 1 |" in table and "Spearman(lambda, return)" in table
     written = figures(runs, tmp_path, tmp_path / "figures")

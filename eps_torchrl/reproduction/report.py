@@ -72,14 +72,17 @@ def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[s
             if values:
                 row[col], row[f"{col}_std"] = _mean_std(values)
         rows.append(row)
-    trends = {}
+    trends: dict[str, dict[str, dict[str, float]]] = {}
     for domain in sorted({run.domain for run in runs}):
-        eps = [results[r.name] | {"lam": r.lam} for r in runs
-               if r.method == "eps" and r.domain == domain and r.name in results]
-        if len({r["lam"] for r in eps}) > 1:
-            lam = [r["lam"] for r in eps]
-            trends[domain] = {"spearman_lam_return": spearman(lam, [r["return_mean"] for r in eps]),
-                              "spearman_lam_explicability": spearman(lam, [r["explicability"] for r in eps])}
+        for method in ("eps", "eps_oracle"):  # learned and exact u_H, each over its lambdas
+            found = [results[r.name] | {"lam": r.lam} for r in runs
+                     if r.method == method and r.domain == domain and r.name in results]
+            if len({r["lam"] for r in found}) > 1:
+                lam = [r["lam"] for r in found]
+                trends.setdefault(domain, {})[method] = {
+                    "spearman_lam_return": spearman(lam, [r["return_mean"] for r in found]),
+                    "spearman_lam_explicability": spearman(lam, [r["explicability"] for r in found]),
+                    "runs": len(found)}
     return {"rows": rows, "lambda_trends": trends}
 
 
@@ -97,12 +100,14 @@ def markdown(summary: dict[str, Any]) -> str:
         head = f"| {row['domain']} | {row['method']} | {lam} | {row['seeds']} | "
         lines.append(head + " | ".join(cells) + " |")
     if summary["lambda_trends"]:
-        lines += ["", "Rank correlation of lambda with EPS's return (should be <= 0) and explicability "
+        lines += ["", "Rank correlation of lambda with return (should be <= 0) and explicability "
                   "(should be >= 0), over all seeds:", "",
-                  "| domain | Spearman(lambda, return) | Spearman(lambda, explicability) |", "|---|---|---|"]
-        for domain, t in summary["lambda_trends"].items():
-            r, e = t["spearman_lam_return"], t["spearman_lam_explicability"]
-            lines.append(f"| {domain} | {r:.2f} | {e:.2f} |")
+                  "| domain | method | runs | Spearman(lambda, return) | Spearman(lambda, explicability) |",
+                  "|---|---|---|---|---|"]
+        for domain, methods in summary["lambda_trends"].items():
+            for method, t in methods.items():
+                r, e = t["spearman_lam_return"], t["spearman_lam_explicability"]
+                lines.append(f"| {domain} | {method} | {t['runs']} | {r:.2f} | {e:.2f} |")
     return "\n".join(lines) + "\n"
 
 
