@@ -73,7 +73,7 @@ def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
      ("preferences.selector=best", "preferences.selector='best' is not allowed"),
      ("preferences.model=gpt", "preferences.model='gpt' is not allowed"),
      ("preferences.normalizer=std",
-      "preferences.normalizer='std' is not allowed; allowed: ['shift', 'affine']"),
+      "preferences.normalizer='std' is not allowed; allowed: ['shift', 'affine', 'center']"),
      ("compare.sac_run=/nonexistent", "compare.sac_run='/nonexistent' is not allowed"),
      ("preferences.pessimism=1", "preferences.pessimism > 0 needs preferences.members >= 2")],
 )
