@@ -57,32 +57,33 @@ def buffer_pairs(checkpoint: Path, k: int):
     return lambda n: sample_pairs(segments, n)
 
 
+def fit_model(name: str, pairs, labels, dynamics, size: float, args: argparse.Namespace):
+    """A fresh reward model of ``name`` fitted on the labelled pairs; returns its logits function."""
+    reward = SurrogateReward(2, 2, obs_range=(0.0, size), members=args.members)
+    if name == "expectation":
+        logits = lambda p, m=reward: expectation_pair_logits(m, dynamics, p)
+    else:
+        logits = lambda p, m=reward: bradley_terry_pair_logits(m, p)
+    fit_reward(reward, logits, pairs, labels, epochs=args.epochs, lr=1e-3, seed=args.seed)
+    return logits
+
+
 def ask_and_fit(name: str, pool, human, dynamics, size: float, args: argparse.Namespace):
-    """Labels ``args.queries`` pool pairs in ``args.rounds`` rounds and fits ``name``'s model
-    on them (refitted from scratch each round); returns the logits function and, per round,
-    the number of labels."""
-    g = torch.Generator().manual_seed(args.seed)
+    """Labels ``args.queries`` pool pairs in ``args.rounds`` rounds, refitting ``name``'s model
+    from scratch after each; returns the last model's logits function and its label count."""
     per_round = args.queries // args.rounds
-    chosen = torch.randperm(pool.shape[0], generator=g)[:per_round]
+    chosen = torch.randperm(pool.shape[0], generator=torch.Generator().manual_seed(args.seed))[:per_round]
     labels = human.label(pool[chosen])["label"]
-    counts = []
-    for r in range(args.rounds):
-        reward = SurrogateReward(2, 2, obs_range=(0.0, size), members=args.members)
-        if name == "expectation":
-            logits = lambda pairs, m=reward: expectation_pair_logits(m, dynamics, pairs)
-        else:
-            logits = lambda pairs, m=reward: bradley_terry_pair_logits(m, pairs)
-        fit_reward(reward, logits, pool[chosen], labels, epochs=args.epochs, lr=1e-3, seed=args.seed)
-        counts.append(int(chosen.shape[0]))
-        if r + 1 == args.rounds:
-            return logits, counts
+    logits = fit_model(name, pool[chosen], labels, dynamics, size, args)
+    for r in range(1, args.rounds):
         rest = torch.ones(pool.shape[0], dtype=torch.bool)
         rest[chosen] = False
         rest = rest.nonzero().squeeze(-1)
-        picked = rest[make_selector(args.selector, logits, seed=args.seed + r)(pool[rest], per_round)]
+        picked = rest[make_selector(args.selector, logits, seed=args.seed + r - 1)(pool[rest], per_round)]
         chosen = torch.cat([chosen, picked])
         labels = torch.cat([labels, human.label(pool[picked])["label"]])
-    raise AssertionError("unreachable")
+        logits = fit_model(name, pool[chosen], labels, dynamics, size, args)
+    return logits, int(chosen.shape[0])
 
 
 def main() -> None:
@@ -139,10 +140,10 @@ def main() -> None:
               "oracle_ceiling": round(ceiling, 4)}
     for name in ("expectation", "bradley_terry"):
         t0 = time.perf_counter()
-        logits, counts = ask_and_fit(name, pool, human, dynamics, size, args)
+        logits, labelled = ask_and_fit(name, pool, human, dynamics, size, args)
         with torch.no_grad():
             acc = preference_accuracy(logits(test), y_test)
-        result[name] = {"heldout_accuracy": round(acc, 4), "labels": counts[-1],
+        result[name] = {"heldout_accuracy": round(acc, 4), "labels": labelled,
                         "fit_s": round(time.perf_counter() - t0, 1)}
     print(json.dumps(result, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -202,8 +202,9 @@ def write_results(
 ) -> dict[str, Any]:
     """Writes a run's eval.json, eval_trajectories.pt and paths.png from its evaluation episodes."""
     metrics = dict(metrics)
-    if isinstance(setup.layout, Layout) and setup.layout.pit is not None:
-        metrics["pit_clearance"] = pit_clearance(episode_paths(episodes), setup.layout.pit)
+    paths = episode_paths(episodes) if isinstance(setup.layout, Layout) else None  # driving: no map
+    if paths is not None and setup.layout.pit is not None:
+        metrics["pit_clearance"] = pit_clearance(paths, setup.layout.pit)
     if measure is not None:
         metrics.update(measure(episodes))
     counts = {k: extra[k] for k in ("frames", "updates", "wall_seconds") if k in extra}
@@ -217,8 +218,8 @@ def write_results(
     save_eval_trajectories(episodes, run_dir / "eval_trajectories.pt")
     title = (f"{cfg.method.upper()} on {setup.layout.name.upper()}: success "
              f"{metrics['success_rate']:.0%}, return {metrics['return_mean']:.1f}")
-    if isinstance(setup.layout, Layout):  # driving runs draw no map (their clips: benchmarks/highway_table1.py)
-        save_paths_figure(setup.layout, episode_paths(episodes), run_dir / "paths.png", title=title)
+    if paths is not None:  # driving runs draw no map (their clips: benchmarks/highway_table1.py)
+        save_paths_figure(setup.layout, paths, run_dir / "paths.png", title=title)
     if setup.logger is not None:
         step = int(result.get("frames", 0))
         for key in ("return_mean", "success_rate", "failure_rate"):

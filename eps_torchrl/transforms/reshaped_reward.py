@@ -21,8 +21,9 @@ term is in nats). Three normalisations, chosen with ``spread``:
   goal's +100; with ``"center"`` the same run reaches the goal. But it lost D3 seed 1, which
   ``"shift"`` wins (the agent stood beside the goal where ``u_norm`` was +10), and it does not
   stop a loop whose learned rewards are off asymmetrically (D1 seed 2: an up step's
-  ``u_norm`` +8.4 where the oracle's is +3.2, the down step's -5.0 against -6.2). For an unbiased human it gives
-  ``r~ ~ (1 + lambda) r_A - lambda mean_B(r_A)``, a per-step cost that favours short episodes.
+  ``u_norm`` +8.4 where the oracle's is +3.2, the down step's -5.0 against -6.2). For an
+  unbiased human it gives ``r~ ~ (1 + lambda) r_A - lambda mean_B(r_A)``, a per-step cost
+  that favours short episodes.
 
 The statistics are refitted with ``u^_H``, so a constant shift of a refit never changes
 ``r~``. With ``"shift"`` or ``"affine"`` an unbiased human (``u^_H ~ r_A``) gives
