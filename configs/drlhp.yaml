@@ -20,6 +20,8 @@ preferences:
   # (no r_A to carry the pit's -100), keeping the learned scale ("shift") walks into the pit:
   # saturated labels learn the pit only as "bad enough" (measured: D1 seed 0, return -84.4).
   normalizer: affine
+  # Its statistics over every step, as measured; EPS takes them over non-terminal steps.
+  normalizer_steps: all
 run_dir: runs/${method}/${domain.name}/seed${seed}
 
 hydra:

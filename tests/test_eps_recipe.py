@@ -74,6 +74,8 @@ def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
      ("preferences.model=gpt", "preferences.model='gpt' is not allowed"),
      ("preferences.normalizer=std",
       "preferences.normalizer='std' is not allowed; allowed: ['shift', 'affine', 'center']"),
+     ("preferences.normalizer_steps=last",
+      "preferences.normalizer_steps='last' is not allowed; allowed: ['nonterminal', 'all']"),
      ("compare.sac_run=/nonexistent", "compare.sac_run='/nonexistent' is not allowed"),
      ("preferences.pessimism=1", "preferences.pessimism > 0 needs preferences.members >= 2")],
 )

@@ -114,14 +114,16 @@ def test_affine_normalisation_keeps_lambda_meaning_across_refits() -> None:
     a.refit(raw)
     b.refit(raw)
     assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
-    u = a.normalizer(surrogate_of(1.0, 0.0)(raw["observation"], raw["action"]))
-    task = raw["next", "reward"]
+    keep = ~raw["next", "terminated"].squeeze(-1)  # the statistics' steps (the default)
+    assert 0 < int(keep.sum()) < keep.numel()  # random D1 actions end some episodes
+    u = a.normalizer(surrogate_of(1.0, 0.0)(raw["observation"], raw["action"]))[keep]
+    task = raw["next", "reward"].squeeze(-1)[keep]
     assert u.mean().item() == pytest.approx(task.mean().item(), abs=1e-3)
     assert u.std().item() == pytest.approx(task.std().item(), rel=1e-3)
 
 
 def test_center_normalisation_has_zero_mean_whatever_the_task_reward() -> None:
-    """``center``: ``u_norm`` averages 0 over the sample (not ``r_A``'s mean), keeps the
+    """``center``: ``u_norm`` averages 0 over the sample's non-terminal steps (not ``r_A``'s mean), keeps the
     learned scale, and a refit that moves ``u`` by a constant leaves ``r~`` unchanged."""
     raw = filled_buffer(800).storage[:100].reshape(-1)
     raw["next", "reward"] += 5.0  # an agent that makes progress: mean r_A well above 0
@@ -132,7 +134,7 @@ def test_center_normalisation_has_zero_mean_whatever_the_task_reward() -> None:
     assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
     raw_u = surrogate_of(3.0, 0.0)(raw["observation"], raw["action"])
     u = a.normalizer(raw_u)
-    assert u.mean().item() == pytest.approx(0.0, abs=1e-4)
+    assert u[~raw["next", "terminated"].squeeze(-1)].mean().item() == pytest.approx(0.0, abs=1e-4)
     assert raw["next", "reward"].mean().item() > 3.0  # so "shift" would have moved it there
     assert u.std().item() == pytest.approx(raw_u.std().item(), rel=1e-4)
 
@@ -149,11 +151,43 @@ def test_shift_normalisation_keeps_the_learned_scale_and_absorbs_constants() -> 
     assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
     raw_u = surrogate_of(3.0, 0.0)(raw["observation"], raw["action"])
     u = a.normalizer(raw_u)
-    assert u.mean().item() == pytest.approx(raw["next", "reward"].mean().item(), abs=1e-3)
+    keep = ~raw["next", "terminated"].squeeze(-1)
+    task = raw["next", "reward"].squeeze(-1)
+    assert u[keep].mean().item() == pytest.approx(task[keep].mean().item(), abs=1e-3)
     assert u.std().item() == pytest.approx(raw_u.std().item(), rel=1e-4)
     allowed = "\\['shift', 'affine', 'center'\\]"
     with pytest.raises(ValueError, match=f"spread='std' is not allowed; allowed: {allowed}"):
         AffineRewardNormalizer("std")
+
+
+def test_normaliser_statistics_skip_the_terminal_steps_a_saturated_surrogate_misses() -> None:
+    """Labels saturate on the goal, so ``u^_H`` lacks its +100. Over all steps the mean match
+    pays every other step the goal's share of the buffer (``p_goal * 100``); over the
+    non-terminal steps (the default) it does not."""
+    raw = filled_buffer(800).storage[:100].reshape(-1)
+    terminal = torch.zeros(raw.shape[0], 1, dtype=torch.bool)
+    terminal[::20] = True  # one step in 20 enters the goal
+    raw["next", "terminated"] = terminal
+    raw["next", "reward"] = torch.where(terminal, torch.tensor(100.0), torch.tensor(-1.0))
+    surrogate = lambda obs, action: -torch.ones(obs.shape[:-1])  # noqa: E731  (u = r_A off the goal)
+    default = ReshapedReward(surrogate, lam=1.0)
+    everywhere = ReshapedReward(surrogate, lam=1.0, normalizer=AffineRewardNormalizer("shift", "all"))
+    default.refit(raw)
+    everywhere.refit(raw)
+    keep = ~terminal.squeeze(-1)
+    u_default = default.normalizer(surrogate(raw["observation"], raw["action"]))
+    u_all = everywhere.normalizer(surrogate(raw["observation"], raw["action"]))
+    assert default.normalizer.steps == "nonterminal"
+    torch.testing.assert_close(u_default[keep], torch.full_like(u_default[keep], -1.0))  # exact: u = r_A
+    share = raw["next", "reward"].mean().item() + 1.0  # 101 / 20
+    torch.testing.assert_close(u_all[keep], torch.full_like(u_all[keep], -1.0 + share))
+    assert -1.0 + share > 0  # standing still would pay
+    # A sample without the terminated key (or with only terminal steps) uses every step.
+    bare = raw.exclude(("next", "terminated"))
+    default.refit(bare)
+    torch.testing.assert_close(default.normalizer(surrogate(raw["observation"], raw["action"])), u_all)
+    with pytest.raises(ValueError, match="steps='first' is not allowed; allowed: \\['nonterminal', 'all'\\]"):
+        AffineRewardNormalizer("shift", "first")
 
 
 def test_negative_lambda_is_refused() -> None:

@@ -19,7 +19,7 @@ from eps_torchrl.envs.layout import Layout
 from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
-from eps_torchrl.transforms.reshaped_reward import SPREADS
+from eps_torchrl.transforms.reshaped_reward import SPREADS, STEPS
 
 
 class ConfigError(ValueError):
@@ -104,6 +104,7 @@ class PreferenceConfig:
     reward_lr: float = 1e-3
     normalizer_samples: int = 4096
     normalizer: str = "shift"  # shift (u's mean to r_A's, scale kept) | affine (spread too) | center (mean 0)
+    normalizer_steps: str = "nonterminal"  # statistics over nonterminal transitions | all
     model: str = "expectation"  # expectation (EPS) | bradley_terry (DRLHP)
     members: int = 1  # reward ensemble size
     selector: str = "entropy"  # uniform | entropy | disagreement
@@ -287,6 +288,9 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
         if cfg.preferences.normalizer not in SPREADS:
             raise ConfigError(f"preferences.normalizer={cfg.preferences.normalizer!r} is not allowed; "
                               f"allowed: {list(SPREADS)}")
+        if cfg.preferences.normalizer_steps not in STEPS:
+            raise ConfigError(f"preferences.normalizer_steps={cfg.preferences.normalizer_steps!r} is not "
+                              f"allowed; allowed: {list(STEPS)}")
         _positive("preferences.pessimism", cfg.preferences.pessimism, allow_zero=True)
         if cfg.preferences.pessimism > 0 and cfg.preferences.members < 2:
             raise ConfigError("preferences.pessimism > 0 needs preferences.members >= 2")

@@ -129,7 +129,7 @@ def build_preference_parts(cfg: DictConfig, layout: Layout | DrivingDomain,
         dynamics, reward = _learners(cfg, layout)
         surrogate = ensemble_mean(reward, pessimism=p.pessimism)
     shaping = ReshapedReward(surrogate, lam=cfg.lam, task_weight=task_weight,
-                             normalizer=AffineRewardNormalizer(p.normalizer))
+                             normalizer=AffineRewardNormalizer(p.normalizer, p.normalizer_steps))
     buffer = make_replay_buffer(cfg, transform=shaping)  # reward recomputed at every sample
     schedule = PreferenceSchedule(
         segment_length=p.segment_length, queries=p.queries, pairs_per_query=p.pairs_per_query,

@@ -25,6 +25,19 @@ term is in nats). Three normalisations, chosen with ``spread``:
   unbiased human it gives ``r~ ~ (1 + lambda) r_A - lambda mean_B(r_A)``, a per-step cost
   that favours short episodes.
 
+Which steps the statistics are taken over (``steps``):
+
+- ``"nonterminal"`` (default): transitions that do not end the episode. Labels saturate on
+  the decisive events, which in these domains end it (entering the goal or the pit, a
+  crash), so ``u^_H`` learns the goal's +100 only as "large enough" (+5 in a D3 run, where
+  the oracle has +100). Over all steps, ``mean_B(u^_H)`` then lacks the goal's share of the
+  buffer, and ``u_norm`` pays every other step that share (``p_goal * 100``): the more often
+  the agent arrives, the more standing still pays, and learned EPS flipped between the goal
+  and parking at a wall. Refitting the D3 and D4 runs' own answers offline, a parked step's
+  ``r~`` was +1.40 (D3) / +1.77 (D4) over all steps and -0.44 / -0.31 over non-terminal ones
+  (the oracle's: -0.75 / -1.59).
+- ``"all"``: every sampled transition (the normalisation before; DRLHP keeps it).
+
 The statistics are refitted with ``u^_H``, so a constant shift of a refit never changes
 ``r~``. With ``"shift"`` or ``"affine"`` an unbiased human (``u^_H ~ r_A``) gives
 ``r~ ~ (1 + lambda) r_A``, and on average over the buffer the constant pays no more for ending
@@ -43,23 +56,33 @@ REWARD, TASK_REWARD = ("next", "reward"), ("next", "task_reward")
 
 
 SPREADS = ("shift", "affine", "center")
+STEPS = ("nonterminal", "all")
+TERMINATED = ("next", "terminated")
 
 
 class AffineRewardNormalizer(torch.nn.Module):
     """Maps ``u`` to the task reward's mean (and, with ``spread="affine"``, its spread), with
-    statistics fitted on a sample."""
+    statistics fitted on a sample (its non-terminal steps by default, see the module doc)."""
 
-    def __init__(self, spread: str = "shift") -> None:
+    def __init__(self, spread: str = "shift", steps: str = "nonterminal") -> None:
         super().__init__()
         if spread not in SPREADS:
             raise ValueError(f"spread={spread!r} is not allowed; allowed: {list(SPREADS)}")
-        self.spread = spread
+        if steps not in STEPS:
+            raise ValueError(f"steps={steps!r} is not allowed; allowed: {list(STEPS)}")
+        self.spread, self.steps = spread, steps
         for name, value in (("u_mean", 0.0), ("u_std", 1.0), ("r_mean", 0.0), ("r_std", 1.0)):
             self.register_buffer(name, torch.tensor(value))
 
     @torch.no_grad()
-    def fit(self, u: torch.Tensor, task_reward: torch.Tensor) -> None:
-        """Fits the statistics on ``u`` and ``r_A`` of the same state-actions."""
+    def fit(self, u: torch.Tensor, task_reward: torch.Tensor,
+            terminal: torch.Tensor | None = None) -> None:
+        """Fits the statistics on ``u`` and ``r_A`` of the same state-actions; with
+        ``steps="nonterminal"``, those where ``terminal`` is false (all, if none is)."""
+        if self.steps == "nonterminal" and terminal is not None:
+            keep = ~terminal.reshape(u.shape).bool()
+            if keep.any():
+                u, task_reward = u[keep], task_reward.reshape(u.shape)[keep]
         self.u_mean.copy_(u.mean())
         self.r_mean.copy_(0.0 if self.spread == "center" else task_reward.mean())
         if self.spread == "affine":
@@ -98,7 +121,7 @@ class ReshapedReward(Transform):
     def refit(self, sample: TensorDictBase) -> None:
         """Refits the normaliser on a sample of buffer state-actions (raw, untransformed)."""
         u = self.surrogate(sample["observation"], sample["action"])
-        self.normalizer.fit(u, sample.get(REWARD).squeeze(-1))
+        self.normalizer.fit(u, sample.get(REWARD).squeeze(-1), sample.get(TERMINATED, None))
 
     @torch.no_grad()
     def shaped_reward(self, td: TensorDictBase) -> torch.Tensor:
