@@ -19,7 +19,17 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from eps_torchrl.reproduction import LAMS, METHODS, figures, markdown, plan, run_local, run_on_ray, summarise
+from eps_torchrl.reproduction import (
+    LAMS,
+    METHODS,
+    figures,
+    markdown,
+    plan,
+    run_local,
+    run_on_ray,
+    summarise,
+    with_reference_explicability,
+)
 
 RESULTS = Path(__file__).resolve().parent / "results" / "reproduce"
 
@@ -54,6 +64,7 @@ def main() -> None:
     else:
         results = run_on_ray(runs, root, address=args.address, num_cpus=args.num_cpus, progress=progress)
     bar.close()
+    results = with_reference_explicability(runs, results, root)
     summary = summarise(runs, results)
     summary["grid"] = {"methods": args.methods, "domains": args.domains, "lams": args.lams,
                        "seeds": args.seeds, "frames": args.frames, "runs": len(runs),

@@ -7,7 +7,20 @@ from pathlib import Path
 
 import pytest
 
-from eps_torchrl.reproduction import METHODS, Run, figures, markdown, plan, run_local, spearman, summarise
+from eps_torchrl.evaluation.measures import explicability
+from eps_torchrl.evaluation.rollouts import load_trajectories
+from eps_torchrl.humans import make_human
+from eps_torchrl.reproduction import (
+    METHODS,
+    Run,
+    figures,
+    markdown,
+    plan,
+    run_local,
+    spearman,
+    summarise,
+    with_reference_explicability,
+)
 
 TINY = ("frames=400", "collect.frames_per_batch=100", "collect.num_envs=4", "collect.init_random_frames=200",
         "sac.hidden=[32,32]", "sac.batch_size=32", "sac.buffer_size=2000", "eval.episodes=8",
@@ -60,6 +73,13 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     assert set(results) == {r.name for r in runs}
     eps = results["eps_d1_lam1_seed0"]
     assert {"win_rate_vs_sac", "path_distance_to_sac", "path_distance_to_expected"} <= set(eps)
+    # SAC and the expected policy get her score of their episodes, the measure EPS writes.
+    assert "explicability" not in results["sac_d1_seed0"]
+    results = with_reference_explicability(runs, results, tmp_path)
+    human = make_human("d1")
+    for name in ("sac_d1_seed0", "expected_d1_seed0", "eps_d1_lam1_seed0"):
+        episodes = load_trajectories(tmp_path / name / "eval_trajectories.pt")
+        assert results[name]["explicability"] == pytest.approx(explicability(human, episodes)["explicability"])
     summary = summarise(runs, results)
     assert set(summary["lambda_trends"]["d1"]) == {"eps"}  # no oracle runs in this grid
     table = markdown(summary)

@@ -21,8 +21,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from eps_torchrl.envs.domains import load_layout  # noqa: E402
+from eps_torchrl.evaluation.measures import explicability  # noqa: E402
 from eps_torchrl.evaluation.plots import draw_domain, draw_paths  # noqa: E402
 from eps_torchrl.evaluation.rollouts import episode_paths, load_trajectories  # noqa: E402
+from eps_torchrl.humans import make_human  # noqa: E402
 from eps_torchrl.reproduction.grid import Run  # noqa: E402
 
 COLUMNS = ("return_mean", "success_rate", "failure_rate", "explicability", "win_rate_vs_sac",
@@ -55,6 +57,26 @@ def spearman(x: Sequence[float], y: Sequence[float]) -> float:
     num = sum((a - mx) * (b - my) for a, b in zip(rx, ry, strict=True))
     den = math.sqrt(sum((a - mx) ** 2 for a in rx) * sum((b - my) ** 2 for b in ry))
     return num / den if den else float("nan")
+
+
+REFERENCES = ("sac", "expected")  # runs trained without a human, scored by hers for comparison
+NAVIGATION = ("d1", "d2", "d3", "d4")
+
+
+def with_reference_explicability(runs: Sequence[Run], results: dict[str, dict[str, Any]],
+                                 root: Path) -> dict[str, dict[str, Any]]:
+    """``results`` with SAC's and the expected policy's explicability filled in: her ``S_H`` of
+    their evaluation episodes under the domain's default human, the measure the EPS, DRLHP
+    and policy-shaping recipes write, so "explicability above SAC's" can be read off the table."""
+    out = dict(results)
+    for run in runs:
+        found = out.get(run.name)
+        if run.method in REFERENCES and run.domain in NAVIGATION and found is not None \
+                and found.get("explicability") is None:
+            episodes = load_trajectories(root / run.name / "eval_trajectories.pt")
+            score = explicability(make_human(run.domain), episodes)["explicability"]
+            out[run.name] = found | {"explicability": score}
+    return out
 
 
 def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[str, Any]:
