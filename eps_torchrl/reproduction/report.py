@@ -121,6 +121,11 @@ def markdown(summary: dict[str, Any]) -> str:
         lam = "" if row["lam"] is None else f"{row['lam']:g}"
         head = f"| {row['domain']} | {row['method']} | {lam} | {row['seeds']} | "
         lines.append(head + " | ".join(cells) + " |")
+    unbiased = any(r["method"] == "eps_unbiased" for r in summary["rows"])
+    lines += ["", "Explicability is her `S_H` summed over each evaluation episode under the domain's "
+              "default human" + (" (eps_unbiased: under the unbiased human it learned from, another "
+                                 "scale)" if unbiased else "")
+              + "; SAC's and the expected policy's are scored by the same human."]
     if summary["lambda_trends"]:
         lines += ["", "Rank correlation of lambda with return (should be <= 0) and explicability "
                   "(should be >= 0), over all seeds:", "",
