@@ -29,13 +29,13 @@ Which steps the statistics are taken over (``steps``):
 
 - ``"nonterminal"`` (default): transitions that do not end the episode. Labels saturate on
   the decisive events, which in these domains end it (entering the goal or the pit, a
-  crash), so ``u^_H`` learns the goal's +100 only as "large enough" (+5 in a D3 run, where
-  the oracle has +100). Over all steps, ``mean_B(u^_H)`` then lacks the goal's share of the
-  buffer, and ``u_norm`` pays every other step that share (``p_goal * 100``): the more often
-  the agent arrives, the more standing still pays, and learned EPS flipped between the goal
-  and parking at a wall. Refitting the D3 and D4 runs' own answers offline, a parked step's
-  ``r~`` was +1.40 (D3) / +1.77 (D4) over all steps and -0.44 / -0.31 over non-terminal ones
-  (the oracle's: -0.75 / -1.59).
+  crash), so ``u^_H`` learns the goal's +100 only as "large enough" (at most +3.8 on a D3
+  run's buffer, where the oracle reaches +103). Over all steps, ``mean_B(u^_H)`` then lacks
+  the goal's share of the buffer, and ``u_norm`` pays every other step that share (about
+  ``p_goal * 100``): the more often the agent arrives, the more standing still pays, and
+  learned EPS flipped between the goal and parking at a wall. With the parked D3 / D4 runs'
+  own ``u^_H`` (``benchmarks/parked_reward.py``), a parked step's ``r~`` is +1.32 / +1.19 over
+  all steps and -0.32 / -0.63 over non-terminal ones.
 - ``"all"``: every sampled transition (the normalisation before; DRLHP keeps it).
 
 The statistics are refitted with ``u^_H``, so a constant shift of a refit never changes
