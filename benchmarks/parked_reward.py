@@ -42,6 +42,10 @@ def parked_reward(run: Path, samples: int = 4096, seed: int = 0) -> dict:
     state = load_checkpoint(run / "checkpoints" / "last.pt")
     cfg = state["config"]
     p, domain, lam = cfg["preferences"], cfg["domain"]["name"], float(cfg["lam"])
+    if cfg.get("oracle") or p["model"] != "expectation" or domain not in ("d1", "d2", "d3", "d4"):
+        raise ValueError(f"{run} is not a learned-EPS run on a navigation domain (domain={domain!r}, "
+                         f"oracle={cfg.get('oracle')}, model={p['model']!r}); allowed: d1-d4, "
+                         "oracle=false, model='expectation'")
     human = make_human(domain, seed=0)
     reward = SurrogateReward(2, 2, members=p["members"], obs_range=(0.0, float(human.layout.size)))
     reward.load_state_dict(state["hooks"]["0"]["reward"])
