@@ -186,6 +186,10 @@ def test_normaliser_statistics_skip_the_terminal_steps_a_saturated_surrogate_mis
     bare = raw.exclude(("next", "terminated"))
     default.refit(bare)
     torch.testing.assert_close(default.normalizer(surrogate(raw["observation"], raw["action"])), u_all)
+    only_terminal = raw.clone()
+    only_terminal["next", "terminated"] = torch.ones_like(terminal)
+    default.refit(only_terminal)
+    torch.testing.assert_close(default.normalizer(surrogate(raw["observation"], raw["action"])), u_all)
     with pytest.raises(ValueError, match="steps='first' is not allowed; allowed: \\['nonterminal', 'all'\\]"):
         AffineRewardNormalizer("shift", "first")
 
