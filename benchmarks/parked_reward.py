@@ -16,24 +16,11 @@ import json
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
 
 from eps_torchrl.humans import make_human
 from eps_torchrl.modules import SurrogateReward
-from eps_torchrl.training.checkpoint import load_checkpoint
+from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
 from eps_torchrl.transforms import AffineRewardNormalizer
-
-KEYS = {"observation": "observation", "action": "action", ("next", "observation"): "next.observation",
-        ("next", "reward"): "next.reward", ("next", "terminated"): "next.terminated"}
-
-
-def buffer_transitions(state: dict) -> TensorDict:
-    """The written transitions of a checkpointed ``[rows, envs]`` replay buffer, flat."""
-    storage = state["buffer"]["_storage"]["_storage"]
-    rows = state["buffer"]["_writer"]["_write_count"]  # rows written so far (a full ring: all)
-    shape = list(storage["action"].shape[:2])
-    data = TensorDict({key: storage[name] for key, name in KEYS.items()}, shape)
-    return data[: min(rows, shape[0])].reshape(-1)
 
 
 @torch.no_grad()
@@ -49,23 +36,24 @@ def parked_reward(run: Path, samples: int = 4096, seed: int = 0) -> dict:
     human = make_human(domain, seed=0)
     reward = SurrogateReward(2, 2, members=p["members"], obs_range=(0.0, float(human.layout.size)))
     reward.load_state_dict(state["hooks"]["0"]["reward"])
-    u = lambda td: reward.predict(td["observation"], td["action"])[0].mean(-1)  # noqa: E731
-    data = buffer_transitions(state)
+    storage = restore_replay_buffer(state).storage
+    data = storage[: storage.shape[0]].reshape(-1)  # the written transitions, flat
     sample = data[torch.randperm(data.shape[0], generator=torch.Generator().manual_seed(seed))[:samples]]
     episodes = torch.load(run / "eval_trajectories.pt", weights_only=False)
     steps = episodes[episodes["mask"]]
     parked = (steps["next", "observation"] - steps["observation"]).abs().sum(-1) < 1e-6
+    u_sample, u_steps = (reward.predict(td["observation"], td["action"])[0].mean(-1) for td in (sample, steps))
     oracle_on_sample = human.oracle_surrogate(sample["observation"], sample["action"])
     out = {"run": str(run), "domain": domain, "lam": lam,
            "parked_share_of_eval_steps": parked.float().mean().item(),
            "terminal_share_of_sample": sample["next", "terminated"].float().mean().item(),
-           "u_hat_max_on_sample": u(sample).max().item(),  # the goal's +100, as learned
+           "u_hat_max_on_sample": u_sample.max().item(),  # the goal's +100, as learned
            "oracle_u_max_on_sample": oracle_on_sample.max().item()}
     task = steps["next", "reward"].squeeze(-1)[parked]
     for which in ("all", "nonterminal"):
         norm = AffineRewardNormalizer(p["normalizer"], which)
-        norm.fit(u(sample), sample["next", "reward"].squeeze(-1), sample["next", "terminated"])
-        out[f"parked_r_tilde_{which}"] = (task + lam * norm(u(steps))[parked]).mean().item()
+        norm.fit(u_sample, sample["next", "reward"].squeeze(-1), sample["next", "terminated"])
+        out[f"parked_r_tilde_{which}"] = (task + lam * norm(u_steps)[parked]).mean().item()
     oracle = human.oracle_surrogate(steps["observation"][parked], steps["action"][parked])
     out["parked_oracle_u"] = oracle.mean().item()
     return out

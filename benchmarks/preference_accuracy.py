@@ -23,14 +23,13 @@ import time
 from pathlib import Path
 
 import torch
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.humans import make_human
 from eps_torchrl.modules import GaussianDynamics, SurrogateReward
 from eps_torchrl.preferences import make_selector, sample_pairs, segment_buffer
 from eps_torchrl.preferences.models import expectation_logits, preference_accuracy
-from eps_torchrl.training.checkpoint import load_checkpoint
+from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
 from eps_torchrl.training.fit import (
     bradley_terry_pair_logits,
     expectation_pair_logits,
@@ -47,13 +46,7 @@ def random_pairs(domain: str, n: int, k: int, seed: int):
 
 def buffer_pairs(checkpoint: Path, k: int):
     """A pair sampler over the replay buffer saved in a recipe checkpoint."""
-    state = load_checkpoint(checkpoint)
-    size = state["config"]["sac"]["buffer_size"]
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(size, ndim=2))
-    saved = dict(state["buffer"])
-    saved["_transforms"] = {}  # an EPS/DRLHP buffer's reshaping: not needed to slice it
-    buffer.load_state_dict(saved)
-    segments = segment_buffer(buffer, k)
+    segments = segment_buffer(restore_replay_buffer(load_checkpoint(checkpoint)), k)
     return lambda n: sample_pairs(segments, n)
 
 

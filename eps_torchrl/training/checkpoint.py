@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from eps_torchrl.utils.atomic import atomic_write
 
@@ -46,3 +47,13 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         )
     state["path"] = str(path)
     return state
+
+
+def restore_replay_buffer(state: dict[str, Any]) -> TensorDictReplayBuffer:
+    """The replay buffer saved in a recipe checkpoint's ``state``, without its transform (an
+    EPS/DRLHP buffer's reshaping needs the run's learners), for reading its transitions."""
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(state["config"]["sac"]["buffer_size"], ndim=2))
+    saved = dict(state["buffer"])
+    saved["_transforms"] = {}
+    buffer.load_state_dict(saved)
+    return buffer
