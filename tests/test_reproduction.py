@@ -16,6 +16,7 @@ from eps_torchrl.reproduction import (
     figures,
     markdown,
     plan,
+    ready_in_order,
     run_local,
     spearman,
     summarise,
@@ -63,6 +64,18 @@ def test_lambda_trends_are_reported_for_learned_and_oracle_eps_separately() -> N
     assert trends["eps"]["spearman_lam_explicability"] == pytest.approx(0.5)
     table = markdown(summarise(runs, results))
     assert "| d2 | eps_oracle | 3 | -1.00 | 1.00 |" in table and "| d2 | eps | 3 | -0.50 | 0.50 |" in table
+
+
+def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:
+    runs = plan(["sac", "expected", "eps"], ["d1"], [1.0], [0, 1])
+    names = [r.name for r in ready_in_order(runs, set(), set())]
+    assert names == ["sac_d1_seed0", "expected_d1_seed0", "sac_d1_seed1", "expected_d1_seed1"]
+    # Seed 0's prerequisites finished: its EPS run comes before seed 1's, not after it.
+    done = {"sac_d1_seed0", "expected_d1_seed0"}
+    names = [r.name for r in ready_in_order(runs, done, done)]
+    assert names == ["eps_d1_lam1_seed0", "sac_d1_seed1", "expected_d1_seed1"]
+    names = [r.name for r in ready_in_order(runs, {"sac_d1_seed0"}, done | {"sac_d1_seed1"})]
+    assert names == ["expected_d1_seed1"]  # EPS still waits for the expected policy
 
 
 def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Path) -> None:

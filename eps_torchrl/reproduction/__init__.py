@@ -1,7 +1,16 @@
 """The appendix's reproduction: the grid of runs (resumable, local or on Ray) and its report."""
 
-from eps_torchrl.reproduction.grid import LAMS, METHODS, Run, execute, plan, run_local, run_on_ray
+from eps_torchrl.reproduction.grid import (
+    LAMS,
+    METHODS,
+    Run,
+    execute,
+    plan,
+    ready_in_order,
+    run_local,
+    run_on_ray,
+)
 from eps_torchrl.reproduction.report import figures, markdown, spearman, summarise, with_reference_explicability
 
-__all__ = ["LAMS", "METHODS", "Run", "execute", "figures", "markdown", "plan", "run_local", "run_on_ray",
-           "spearman", "summarise", "with_reference_explicability"]
+__all__ = ["LAMS", "METHODS", "Run", "execute", "figures", "markdown", "plan", "ready_in_order", "run_local",
+           "run_on_ray", "spearman", "summarise", "with_reference_explicability"]

@@ -122,29 +122,44 @@ def run_local(runs: Sequence[Run], root: Path, progress: Callable[[Run, dict], N
     return results
 
 
+def ready_in_order(runs: Sequence[Run], finished: set[str], started: set[str]) -> list[Run]:
+    """The runs not started yet whose prerequisites have all finished, in plan order."""
+    return [r for r in runs if r.name not in started and all(n in finished for n in r.needs)]
+
+
 def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_cpus: int | None = None,
                progress: Callable[[Run, dict], None] | None = None,
                logger: str = "csv") -> dict[str, dict[str, Any]]:
-    """Runs the grid on Ray, one task (one CPU) per run; a run starts once those it needs finish."""
+    """Runs the grid on Ray, one task (one CPU) per run, at most one task per CPU in flight.
+
+    A free CPU takes the first run in plan order whose prerequisites have finished. Handing
+    Ray every task at once would run all prerequisite-free runs (SAC, DRLHP, ... of every
+    domain) before any EPS run, so a grid stopped after hours would hold no EPS result;
+    in plan order each domain and seed finishes before the next one's runs fill the CPUs.
+    """
     import ray
 
     ray.init(address=address, num_cpus=None if address else num_cpus, include_dashboard=False,
              log_to_driver=False, ignore_reinit_error=True)
+    capacity = max(1, int(ray.cluster_resources().get("CPU", 1)))
 
     @ray.remote(num_cpus=1)
-    def task(run: Run, *prerequisites: Any) -> dict[str, Any]:  # prerequisites: ordering only
+    def task(run: Run) -> dict[str, Any]:
         return execute(run, root, logger)
 
-    refs: dict[str, Any] = {}
-    for run in runs:  # plan() lists prerequisites first
-        refs[run.name] = task.remote(run, *[refs[n] for n in run.needs])
     results: dict[str, dict[str, Any]] = {}
-    pending = {ref: name for name, ref in refs.items()}
-    by_name = {run.name: run for run in runs}
-    while pending:
+    started: set[str] = set()
+    pending: dict[Any, Run] = {}
+    while len(results) < len(runs):
+        for run in ready_in_order(runs, set(results), started)[:capacity - len(pending)]:
+            pending[task.remote(run)] = run
+            started.add(run.name)
+        if not pending:
+            missing = sorted({n for r in runs if r.name not in started for n in r.needs} - set(results))
+            raise RuntimeError(f"no run can start: prerequisites {missing} are not in the grid")
         ready, _ = ray.wait(list(pending), num_returns=1)
-        name = pending.pop(ready[0])
-        results[name] = ray.get(ready[0])
+        run = pending.pop(ready[0])
+        results[run.name] = ray.get(ready[0])
         if progress is not None:
-            progress(by_name[name], results[name])
+            progress(run, results[run.name])
     return results
