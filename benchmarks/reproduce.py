@@ -28,6 +28,7 @@ from eps_torchrl.reproduction import (
     run_local,
     run_on_ray,
     summarise,
+    with_pit_clearance,
     with_reference_explicability,
 )
 
@@ -64,7 +65,7 @@ def main() -> None:
     else:
         results = run_on_ray(runs, root, address=args.address, num_cpus=args.num_cpus, progress=progress)
     bar.close()
-    results = with_reference_explicability(runs, results, root)
+    results = with_pit_clearance(runs, with_reference_explicability(runs, results, root), root)
     summary = summarise(runs, results)
     summary["grid"] = {"methods": args.methods, "domains": args.domains, "lams": args.lams,
                        "seeds": args.seeds, "frames": args.frames, "runs": len(runs),

@@ -20,6 +20,7 @@ from eps_torchrl.reproduction import (
     run_local,
     spearman,
     summarise,
+    with_pit_clearance,
     with_reference_explicability,
 )
 
@@ -93,6 +94,11 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     for name in ("sac_d1_seed0", "expected_d1_seed0", "eps_d1_lam1_seed0"):
         episodes = load_trajectories(tmp_path / name / "eval_trajectories.pt")
         assert results[name]["explicability"] == pytest.approx(explicability(human, episodes)["explicability"])
+    # A run whose eval.json predates pit_clearance gets it from its saved episodes.
+    older = {n: {k: v for k, v in r.items() if k != "pit_clearance"} for n, r in results.items()}
+    filled = with_pit_clearance(runs, older, tmp_path)
+    for name, found in results.items():
+        assert filled[name]["pit_clearance"] == pytest.approx(found["pit_clearance"]), name
     summary = summarise(runs, results)
     assert set(summary["lambda_trends"]["d1"]) == {"eps"}  # no oracle runs in this grid
     table = markdown(summary)

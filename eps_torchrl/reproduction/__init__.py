@@ -10,7 +10,15 @@ from eps_torchrl.reproduction.grid import (
     run_local,
     run_on_ray,
 )
-from eps_torchrl.reproduction.report import figures, markdown, spearman, summarise, with_reference_explicability
+from eps_torchrl.reproduction.report import (
+    figures,
+    markdown,
+    spearman,
+    summarise,
+    with_pit_clearance,
+    with_reference_explicability,
+)
 
 __all__ = ["LAMS", "METHODS", "Run", "execute", "figures", "markdown", "plan", "ready_in_order", "run_local",
-           "run_on_ray", "spearman", "summarise", "with_reference_explicability"]
+           "run_on_ray", "spearman", "summarise", "with_pit_clearance",
+           "with_reference_explicability"]

@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from eps_torchrl.envs.domains import load_layout  # noqa: E402
-from eps_torchrl.evaluation.measures import explicability  # noqa: E402
+from eps_torchrl.evaluation.measures import explicability, pit_clearance  # noqa: E402
 from eps_torchrl.evaluation.plots import draw_domain, draw_paths  # noqa: E402
 from eps_torchrl.evaluation.rollouts import episode_paths, load_trajectories  # noqa: E402
 from eps_torchrl.humans import make_human  # noqa: E402
@@ -76,6 +76,21 @@ def with_reference_explicability(runs: Sequence[Run], results: dict[str, dict[st
             episodes = load_trajectories(root / run.name / "eval_trajectories.pt")
             score = explicability(make_human(run.domain), episodes)["explicability"]
             out[run.name] = found | {"explicability": score}
+    return out
+
+
+def with_pit_clearance(runs: Sequence[Run], results: dict[str, dict[str, Any]],
+                       root: Path) -> dict[str, dict[str, Any]]:
+    """``results`` with ``pit_clearance`` computed from the saved evaluation episodes of the
+    navigation runs whose eval.json predates that measure (the recipes write it now)."""
+    out = dict(results)
+    for run in runs:
+        found = out.get(run.name)
+        if run.domain in NAVIGATION and found is not None and found.get("pit_clearance") is None:
+            pit = load_layout(run.domain).pit
+            if pit is not None:
+                paths = episode_paths(load_trajectories(root / run.name / "eval_trajectories.pt"))
+                out[run.name] = found | {"pit_clearance": pit_clearance(paths, pit)}
     return out
 
 
