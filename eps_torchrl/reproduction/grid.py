@@ -134,8 +134,8 @@ def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_
 
     A free CPU takes the first run in plan order whose prerequisites have finished. Handing
     Ray every task at once would run all prerequisite-free runs (SAC, DRLHP, ... of every
-    domain) before any EPS run, so a grid stopped after hours would hold no EPS result;
-    in plan order each domain and seed finishes before the next one's runs fill the CPUs.
+    domain) before any EPS run, so a grid stopped after hours would hold no EPS result; in
+    plan order a domain and seed's runs go before the next one's wherever their prerequisites allow.
     """
     import ray
 
