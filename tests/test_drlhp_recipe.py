@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 import torch
 from helpers import REPO, load_recipe
 from hydra import compose, initialize_config_dir
@@ -50,3 +51,11 @@ def test_drlhp_trains_on_the_learned_reward_alone(tmp_path: Path) -> None:
     u = parts.shaping.normalizer(parts.shaping.surrogate(sample["observation"], sample["action"]))
     torch.testing.assert_close(sample["next", "reward"].squeeze(-1), cfg.lam * u.reshape(-1))
     assert not torch.allclose(sample["next", "reward"], sample["next", "task_reward"])
+
+
+def test_drlhp_refuses_the_task_reward_bound(tmp_path: Path) -> None:
+    """The bound needs ``R_H = r_A`` and ``r_A`` in the reward; DRLHP has neither."""
+    from eps_torchrl.training.config import ConfigError, validate
+
+    with pytest.raises(ConfigError, match="preferences.bound='task_reward' is not allowed for method='drlhp'"):
+        validate(config(tmp_path, "preferences.bound=task_reward"))

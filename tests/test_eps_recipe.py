@@ -77,7 +77,9 @@ def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
      ("preferences.normalizer_steps=last",
       "preferences.normalizer_steps='last' is not allowed; allowed: ['nonterminal', 'all']"),
      ("compare.sac_run=/nonexistent", "compare.sac_run='/nonexistent' is not allowed"),
-     ("preferences.pessimism=1", "preferences.pessimism > 0 needs preferences.members >= 2")],
+     ("preferences.pessimism=1", "preferences.pessimism > 0 needs preferences.members >= 2"),
+     ("preferences.bound=human",
+      "preferences.bound='human' is not allowed; allowed: ['none', 'task_reward']")],
 )
 def test_bad_preference_config(tmp_path: Path, override: str, message: str) -> None:
     with pytest.raises(ValueError) as err:

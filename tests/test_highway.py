@@ -311,6 +311,8 @@ def test_highway_refuses_what_it_cannot_do(tmp_path: Path) -> None:
         validate(compose_recipe("eps_sac", tmp_path, "oracle=true"))
     with pytest.raises(ConfigError, match="human.kind='web' is not allowed for domain=highway"):
         validate(compose_recipe("eps_sac", tmp_path, "human=web"))
+    with pytest.raises(ConfigError, match="preferences.bound='task_reward' is not allowed for domain=highway"):
+        validate(compose_recipe("eps_sac", tmp_path, "preferences.bound=task_reward"))
 
 
 def test_a_crash_costs_the_drive_it_cut_short() -> None:

@@ -194,6 +194,28 @@ def test_normaliser_statistics_skip_the_terminal_steps_a_saturated_surrogate_mis
         AffineRewardNormalizer("shift", "first")
 
 
+def test_task_reward_bound_caps_u_at_r_a_so_a_wall_or_a_loop_earns_no_more_than_under_r_a() -> None:
+    """``u_H = R_H - KL <= r_A`` when ``R_H = r_A``: under the bound every step's ``r~`` is at
+    most ``(1 + lambda) r_A``. A surrogate too high at one place (a wall the agent could push
+    into) pays a standing step there without the bound, not with it; below ``r_A`` the bound
+    changes nothing."""
+    raw = filled_buffer(800).storage[:100].reshape(-1)
+    raw["next", "reward"] = torch.full_like(raw["next", "reward"], -1.0)  # a standing step's r_A
+    wall = raw["observation"][:, 0] > 3.5  # where the learned u is wrong
+    surrogate = lambda obs, act: torch.where(obs[..., 0] > 3.5, 4.0, -3.0)  # noqa: E731
+    free = ReshapedReward(surrogate, lam=3.0)
+    bounded = ReshapedReward(surrogate, lam=3.0, bound="task_reward")
+    for shaping in (free, bounded):
+        shaping.refit(raw)
+    task = raw["next", "reward"]
+    assert (free.shaped_reward(raw)[wall] > 0).all()  # standing at the wall pays
+    torch.testing.assert_close(bounded.shaped_reward(raw)[wall], (1 + 3.0) * task[wall])
+    torch.testing.assert_close(bounded.shaped_reward(raw)[~wall], free.shaped_reward(raw)[~wall])
+    assert (bounded.shaped_reward(raw) <= (1 + 3.0) * task + 1e-6).all()
+    with pytest.raises(ValueError, match="bound='r_h' is not allowed; allowed: \\['none', 'task_reward'\\]"):
+        ReshapedReward(surrogate, lam=1.0, bound="r_h")
+
+
 def test_negative_lambda_is_refused() -> None:
     with pytest.raises(ValueError, match="lam=-0.5 is not allowed; allowed: lambda >= 0"):
         ReshapedReward(surrogate_of(1.0, 0.0), lam=-0.5)

@@ -19,7 +19,7 @@ from eps_torchrl.envs.layout import Layout
 from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
-from eps_torchrl.transforms.reshaped_reward import SPREADS, STEPS
+from eps_torchrl.transforms.reshaped_reward import BOUNDS, SPREADS, STEPS
 
 
 class ConfigError(ValueError):
@@ -110,6 +110,7 @@ class PreferenceConfig:
     selector: str = "entropy"  # uniform | entropy | disagreement
     recent_frames: int = 0  # > 0: query segments from the last this many frames (0: whole buffer)
     pessimism: float = 0.0  # reshape with mean - pessimism * std over the reward ensemble
+    bound: str = "none"  # none | task_reward (u_norm <= r_A, as u_H = R_H - KL when R_H = r_A)
 
 
 WORLDS = ("agent", "human")
@@ -292,6 +293,12 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
             raise ConfigError(f"preferences.normalizer_steps={cfg.preferences.normalizer_steps!r} is not "
                               f"allowed; allowed: {list(STEPS)}")
         _positive("preferences.pessimism", cfg.preferences.pessimism, allow_zero=True)
+        if cfg.preferences.bound not in BOUNDS:
+            raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed; "
+                              f"allowed: {list(BOUNDS)}")
+        if cfg.preferences.bound != "none" and cfg.method != "eps":
+            raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed for "
+                              f"method={cfg.method!r} (it needs r_A in the reward, R_H = r_A); allowed: 'none'")
         if cfg.preferences.pessimism > 0 and cfg.preferences.members < 2:
             raise ConfigError("preferences.pessimism > 0 needs preferences.members >= 2")
     try:
@@ -324,6 +331,9 @@ def _driving_domain(cfg: DictConfig, spec: dict) -> DrivingDomain:
     if "human" in cfg and cfg.human.kind not in ("default", "unbiased"):
         raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed for domain=highway (its raters are "
                           "synthetic); allowed: 'default', 'unbiased'")
+    if "preferences" in cfg and cfg.preferences.bound != "none":
+        raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed for domain=highway (the "
+                          "raters' R_H is their own rating, not r_A); allowed: 'none'")
     if "compare" in cfg and (cfg.compare.sac_run or cfg.compare.expected_run):
         raise ConfigError("compare.* is not allowed for domain=highway (paths are a navigation measure); "
                           "allowed: null")

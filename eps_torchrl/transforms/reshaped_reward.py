@@ -38,6 +38,20 @@ Which steps the statistics are taken over (``steps``):
   all steps and -0.32 / -0.63 over non-terminal ones.
 - ``"all"``: every sampled transition (the normalisation before; DRLHP keeps it).
 
+An upper bound (``bound``):
+
+- ``"none"`` (default): ``u_norm`` as the normaliser gives it.
+- ``"task_reward"``: ``u_norm <- min(u_norm, r_A)`` per transition. By definition
+  ``u_H = R_H - KL(T_A || T_H) <= R_H``, and in the synthetic domains ``R_H = r_A`` (the
+  appendix's footnote 1: only the belief is biased), so the exact ``u_H`` never exceeds
+  ``r_A`` and ``r~ <= (1 + lambda) r_A``. A learned ``u^_H`` that is too high somewhere
+  (beside the goal, where saturated labels say little) can pay a standing step or a loop
+  ``lambda * u_norm > 1`` and beat the goal; under the bound a step's ``r~`` is at most
+  ``(1 + lambda)`` times its ``r_A``, so a loop or a wall earns no more than it does under
+  ``r_A``. Only where she shares the task's reward: not for DRLHP (no ``r_A``) nor the
+  driving raters (their ``R_H`` is their own rating). ``r_A`` is the realised one, so where
+  the progress reward is noisy the bound is a little pessimistic.
+
 The statistics are refitted with ``u^_H``, so a constant shift of a refit never changes
 ``r~``. With ``"shift"`` or ``"affine"`` an unbiased human (``u^_H ~ r_A``) gives
 ``r~ ~ (1 + lambda) r_A``, and on average over the buffer the constant pays no more for ending
@@ -56,6 +70,7 @@ REWARD, TASK_REWARD = ("next", "reward"), ("next", "task_reward")
 
 
 SPREADS = ("shift", "affine", "center")
+BOUNDS = ("none", "task_reward")
 STEPS = ("nonterminal", "all")
 TERMINATED = ("next", "terminated")
 
@@ -105,13 +120,18 @@ class ReshapedReward(Transform):
         lam: lambda >= 0.
         normalizer: the affine normaliser; refit it with :meth:`refit` after ``u`` changes.
         task_weight: weight of ``r_A`` (1 for EPS; 0 gives DRLHP's ``r~ = u_norm``).
+        bound: ``"task_reward"`` caps ``u_norm`` at ``r_A`` (``u_H <= R_H = r_A``; module doc).
     """
 
     def __init__(self, surrogate: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], lam: float,
-                 normalizer: AffineRewardNormalizer | None = None, task_weight: float = 1.0) -> None:
+                 normalizer: AffineRewardNormalizer | None = None, task_weight: float = 1.0,
+                 bound: str = "none") -> None:
         super().__init__(in_keys=["observation", "action", REWARD], out_keys=[REWARD, TASK_REWARD])
         if not lam >= 0:
             raise ValueError(f"lam={lam} is not allowed; allowed: lambda >= 0")
+        if bound not in BOUNDS:
+            raise ValueError(f"bound={bound!r} is not allowed; allowed: {list(BOUNDS)}")
+        self.bound = bound
         self.surrogate = surrogate
         self.lam = float(lam)
         self.task_weight = float(task_weight)
@@ -125,9 +145,11 @@ class ReshapedReward(Transform):
 
     @torch.no_grad()
     def shaped_reward(self, td: TensorDictBase) -> torch.Tensor:
-        u = self.normalizer(self.surrogate(td["observation"], td["action"]))
         task = td.get(REWARD)
-        return self.task_weight * task + self.lam * u.reshape(task.shape)
+        u = self.normalizer(self.surrogate(td["observation"], td["action"])).reshape(task.shape)
+        if self.bound == "task_reward":
+            u = torch.minimum(u, task)
+        return self.task_weight * task + self.lam * u
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         task = tensordict.get(REWARD)
