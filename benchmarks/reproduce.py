@@ -42,6 +42,8 @@ def main() -> None:
     ap.add_argument("--lams", nargs="+", type=float, default=list(LAMS))
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--frames", type=int, help="override every run's budget (default: the recipes')")
+    ap.add_argument("--eps-overrides", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="overrides for the EPS runs only, e.g. preferences.bound=task_reward")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--address", help="a Ray cluster address (default: start Ray on this machine)")
     ap.add_argument("--num-cpus", type=int, help="CPUs for local Ray (default: all)")
@@ -50,7 +52,8 @@ def main() -> None:
     root = args.out / "runs"
     root.mkdir(parents=True, exist_ok=True)
     extra = [f"frames={args.frames}"] if args.frames else []
-    runs = plan(args.methods, args.domains, args.lams, args.seeds, root=root, extra=extra)
+    runs = plan(args.methods, args.domains, args.lams, args.seeds, root=root, extra=extra,
+                eps_extra=args.eps_overrides)
     already = sum((root / r.name / "eval.json").is_file() for r in runs)
     print(f"{len(runs)} runs, {already} already finished; logs in {root}", flush=True)
     start = time.perf_counter()
@@ -68,7 +71,8 @@ def main() -> None:
     results = with_pit_clearance(runs, with_reference_explicability(runs, results, root), root)
     summary = summarise(runs, results)
     summary["grid"] = {"methods": args.methods, "domains": args.domains, "lams": args.lams,
-                       "seeds": args.seeds, "frames": args.frames, "runs": len(runs),
+                       "seeds": args.seeds, "frames": args.frames, "eps_overrides": args.eps_overrides,
+                       "runs": len(runs),
                        "finished_before": already,
                        "wall_seconds_this_call": round(time.perf_counter() - start, 1)}
     (args.out / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))

@@ -44,6 +44,13 @@ def test_the_full_plan_lists_prerequisites_first_and_names_runs_uniquely() -> No
         plan(["dqn"])
 
 
+def test_eps_overrides_reach_the_eps_runs_only() -> None:
+    runs = plan(["sac", "expected", "drlhp", "eps", "eps_oracle", "eps_unbiased", "policy_shaping"],
+                ["d3"], [1.0], [0], eps_extra=["preferences.bound=task_reward"])
+    bounded = {r.method for r in runs if "preferences.bound=task_reward" in r.overrides}
+    assert bounded == {"eps", "eps_oracle", "eps_unbiased"}
+
+
 def test_spearman_matches_known_values() -> None:
     assert spearman([0, 1, 2, 3], [10, 20, 30, 40]) == pytest.approx(1.0)
     assert spearman([0, 1, 2, 3], [4, 3, 2, 1]) == pytest.approx(-1.0)

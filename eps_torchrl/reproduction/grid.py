@@ -40,8 +40,10 @@ class Run:
 
 def plan(methods: Sequence[str] = METHODS, domains: Sequence[str] = ("d1", "d2", "d3", "d4"),
          lams: Sequence[float] = LAMS, seeds: Sequence[int] = (0, 1, 2), root: Path | None = None,
-         extra: Sequence[str] = ()) -> list[Run]:
-    """The runs of the grid, prerequisites first. ``extra`` overrides go to every run."""
+         extra: Sequence[str] = (), eps_extra: Sequence[str] = ()) -> list[Run]:
+    """The runs of the grid, prerequisites first. ``extra`` overrides go to every run,
+    ``eps_extra`` to the EPS runs only (learned, oracle, unbiased), e.g. ``preferences.bound=…``,
+    which the other recipes do not know."""
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise ValueError(f"methods {unknown} are not allowed; allowed: {list(METHODS)}")
@@ -71,10 +73,10 @@ def plan(methods: Sequence[str] = METHODS, domains: Sequence[str] = ("d1", "d2",
                 if method in methods:
                     for lam in lams:
                         runs.append(Run(method, domain, seed, float(lam), tuple(needs),
-                                        (*base, f"lam={lam}", *flags, *compare)))
+                                        (*base, f"lam={lam}", *flags, *compare, *eps_extra)))
             if "eps_unbiased" in methods:
                 runs.append(Run("eps_unbiased", domain, seed, 1.0, tuple(needs),
-                                (*base, "lam=1.0", "human=unbiased", *compare)))
+                                (*base, "lam=1.0", "human=unbiased", *compare, *eps_extra)))
             if "policy_shaping" in methods:
                 shaping_needs = [name("sac"), name("drlhp"), *[n for n in needs if n.startswith("expected")]]
                 runs.append(Run("policy_shaping", domain, seed, None, tuple(shaping_needs),
