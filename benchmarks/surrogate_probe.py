@@ -1,0 +1,91 @@
+"""A finished learned-EPS run's ``u_norm`` beside the oracle's ``u_H`` at chosen points, and
+what its replay buffer holds: is the agent paid to stay away from a place, or never there?
+
+Reads a navigation run's checkpoint (final ``u^_H``, replay buffer), fits its own normaliser
+on 4,096 buffer transitions, and prints ``u_norm`` and the oracle's ``u_H`` for a full-speed
+move up / east / west / down at each point (before any ``preferences.bound``), plus the
+buffer's goal and pit arrivals.
+
+    python benchmarks/surrogate_probe.py RUN --points 5.5,1.4 5.5,2.5 [--out FILE.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import torch
+
+from eps_torchrl.humans import make_human
+from eps_torchrl.modules import SurrogateReward
+from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
+from eps_torchrl.transforms import AffineRewardNormalizer
+
+HEADINGS = {"up": math.pi / 2, "east": 0.0, "west": math.pi, "down": -math.pi / 2}
+
+
+def point(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"point {text!r} is not allowed; allowed: X,Y (e.g. 5.5,1.4)") from err
+    return x, y
+
+
+@torch.no_grad()
+def probe(run: Path, points: list[tuple[float, float]], samples: int = 4096, seed: int = 0) -> dict:
+    """``u_norm`` and oracle ``u_H`` per point and heading, and the buffer's arrivals."""
+    state = load_checkpoint(run / "checkpoints" / "last.pt")
+    cfg, p = state["config"], state["config"]["preferences"]
+    domain = cfg["domain"]["name"]
+    if cfg.get("oracle") or p["model"] != "expectation" or domain not in ("d1", "d2", "d3", "d4"):
+        raise ValueError(f"{run} is not a learned-EPS run on a navigation domain (domain={domain!r}, "
+                         f"oracle={cfg.get('oracle')}); allowed: d1-d4, oracle=false, model='expectation'")
+    human = make_human(domain, seed=0)
+    reward = SurrogateReward(2, 2, members=p["members"], obs_range=(0.0, float(human.layout.size)))
+    reward.load_state_dict(state["hooks"]["0"]["reward"])
+    storage = restore_replay_buffer(state).storage
+    data = storage[: storage.shape[0]].reshape(-1)
+    sample = data[torch.randperm(data.shape[0], generator=torch.Generator().manual_seed(seed))[:samples]]
+
+    def u(obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        return reward.predict(obs, act)[0].mean(-1)
+
+    norm = AffineRewardNormalizer(p["normalizer"], p["normalizer_steps"])
+    norm.fit(u(sample["observation"], sample["action"]), sample["next", "reward"].squeeze(-1),
+             sample["next", "terminated"])
+    reward_a, ended = data["next", "reward"].squeeze(-1), data["next", "terminated"].squeeze(-1)
+    out = {"run": str(run), "domain": domain, "lam": float(cfg["lam"]), "bound": p.get("bound", "none"),
+           "buffer_transitions": data.shape[0], "buffer_goal_arrivals": int((ended & (reward_a > 50)).sum()),
+           "buffer_pit_entries": int((ended & (reward_a < -50)).sum()), "points": []}
+    for x, y in points:
+        obs = torch.tensor([[x, y]])
+        row = {"x": x, "y": y}
+        for name, heading in HEADINGS.items():
+            act = torch.tensor([[1.0, heading / math.pi]])
+            row[name] = {"u_norm": norm(u(obs, act)).item(),
+                         "oracle_u": human.oracle_surrogate(obs, act, samples=64).item()}
+        out["points"].append(row)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("--points", nargs="+", type=point, required=True)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    r = probe(args.run, args.points)
+    print(f"{args.run}: buffer {r['buffer_transitions']} transitions, {r['buffer_goal_arrivals']} goal "
+          f"arrivals, {r['buffer_pit_entries']} pit entries")
+    for row in r["points"]:
+        cells = "  ".join(f"{h} {row[h]['u_norm']:+6.2f} ({row[h]['oracle_u']:+6.2f})" for h in HEADINGS)
+        print(f"({row['x']}, {row['y']}): u_norm (oracle)  {cells}")
+    if args.out:
+        args.out.write_text(json.dumps(r, indent=1))
+
+
+if __name__ == "__main__":
+    main()
