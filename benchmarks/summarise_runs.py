@@ -1,0 +1,60 @@
+"""The reproduction's table and lambda trends for runs made outside the grid (plain recipe calls).
+
+Each input is a run folder (its ``eval.json``) or an ``eval.json``-shaped file; the method
+is read from it (``eps``, ``eps_oracle`` where ``oracle`` is true, ``eps_unbiased`` for the
+unbiased human, else its ``method``). Writes ``<out>/table.md`` and ``<out>/results.json``
+with the grid's own :func:`~eps_torchrl.reproduction.summarise` and ``markdown``.
+
+    python benchmarks/summarise_runs.py runs/bound/*/ --out benchmarks/results/bound_task_reward
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from eps_torchrl.reproduction import Run, markdown, summarise
+
+
+def grid_method(result: dict[str, Any]) -> str:
+    """The grid's method name of a recipe's eval.json."""
+    if result["method"] != "eps":
+        return result["method"]
+    if result.get("oracle"):
+        return "eps_oracle"
+    return "eps_unbiased" if result.get("human") == "unbiased" else "eps"
+
+
+def load(path: Path) -> dict[str, Any]:
+    file = path / "eval.json" if path.is_dir() else path
+    if not file.is_file() or file.suffix != ".json":
+        raise FileNotFoundError(f"{path} has no eval.json (allowed: a finished run folder, an eval.json file)")
+    return json.loads(file.read_text())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("inputs", nargs="+", type=Path)
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args()
+    runs, results = [], {}
+    for path in args.inputs:
+        if path.is_dir() and not (path / "eval.json").is_file():
+            continue  # a folder of logs or an unfinished run
+        result = load(path)
+        run = Run(grid_method(result), result["domain"], int(result["seed"]), result.get("lam"))
+        if run.name in results:
+            raise ValueError(f"two inputs are {run.name}: {path} and an earlier one; allowed: one run each")
+        runs.append(run)
+        results[run.name] = result
+    summary = summarise(runs, results)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+    (args.out / "table.md").write_text(markdown(summary))
+    print((args.out / "table.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
