@@ -16,33 +16,21 @@ import json
 from pathlib import Path
 
 import torch
+from learned_run import load_learned_run
 
-from eps_torchrl.humans import make_human
-from eps_torchrl.modules import SurrogateReward
-from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
 from eps_torchrl.transforms import AffineRewardNormalizer
 
 
 @torch.no_grad()
 def parked_reward(run: Path, samples: int = 4096, seed: int = 0) -> dict:
     """Mean ``r~`` of the run's parked evaluation steps, per normaliser step set."""
-    state = load_checkpoint(run / "checkpoints" / "last.pt")
-    cfg = state["config"]
+    learned = load_learned_run(run, samples, seed)
+    cfg, human, sample = learned.config, learned.human, learned.sample
     p, domain, lam = cfg["preferences"], cfg["domain"]["name"], float(cfg["lam"])
-    if cfg.get("oracle") or p["model"] != "expectation" or domain not in ("d1", "d2", "d3", "d4"):
-        raise ValueError(f"{run} is not a learned-EPS run on a navigation domain (domain={domain!r}, "
-                         f"oracle={cfg.get('oracle')}, model={p['model']!r}); allowed: d1-d4, "
-                         "oracle=false, model='expectation'")
-    human = make_human(domain, seed=0)
-    reward = SurrogateReward(2, 2, members=p["members"], obs_range=(0.0, float(human.layout.size)))
-    reward.load_state_dict(state["hooks"]["0"]["reward"])
-    storage = restore_replay_buffer(state).storage
-    data = storage[: storage.shape[0]].reshape(-1)  # the written transitions, flat
-    sample = data[torch.randperm(data.shape[0], generator=torch.Generator().manual_seed(seed))[:samples]]
     episodes = torch.load(run / "eval_trajectories.pt", weights_only=False)
     steps = episodes[episodes["mask"]]
     parked = (steps["next", "observation"] - steps["observation"]).abs().sum(-1) < 1e-6
-    u_sample, u_steps = (reward.predict(td["observation"], td["action"])[0].mean(-1) for td in (sample, steps))
+    u_sample, u_steps = (learned.u(td["observation"], td["action"]) for td in (sample, steps))
     oracle_on_sample = human.oracle_surrogate(sample["observation"], sample["action"])
     out = {"run": str(run), "domain": domain, "lam": lam,
            "parked_share_of_eval_steps": parked.float().mean().item(),

@@ -17,10 +17,8 @@ import math
 from pathlib import Path
 
 import torch
+from learned_run import load_learned_run
 
-from eps_torchrl.humans import make_human
-from eps_torchrl.modules import SurrogateReward
-from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
 from eps_torchrl.transforms import AffineRewardNormalizer
 
 HEADINGS = {"up": math.pi / 2, "east": 0.0, "west": math.pi, "down": -math.pi / 2}
@@ -37,22 +35,9 @@ def point(text: str) -> tuple[float, float]:
 @torch.no_grad()
 def probe(run: Path, points: list[tuple[float, float]], samples: int = 4096, seed: int = 0) -> dict:
     """``u_norm`` and oracle ``u_H`` per point and heading, and the buffer's arrivals."""
-    state = load_checkpoint(run / "checkpoints" / "last.pt")
-    cfg, p = state["config"], state["config"]["preferences"]
-    domain = cfg["domain"]["name"]
-    if cfg.get("oracle") or p["model"] != "expectation" or domain not in ("d1", "d2", "d3", "d4"):
-        raise ValueError(f"{run} is not a learned-EPS run on a navigation domain (domain={domain!r}, "
-                         f"oracle={cfg.get('oracle')}); allowed: d1-d4, oracle=false, model='expectation'")
-    human = make_human(domain, seed=0)
-    reward = SurrogateReward(2, 2, members=p["members"], obs_range=(0.0, float(human.layout.size)))
-    reward.load_state_dict(state["hooks"]["0"]["reward"])
-    storage = restore_replay_buffer(state).storage
-    data = storage[: storage.shape[0]].reshape(-1)
-    sample = data[torch.randperm(data.shape[0], generator=torch.Generator().manual_seed(seed))[:samples]]
-
-    def u(obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        return reward.predict(obs, act)[0].mean(-1)
-
+    learned = load_learned_run(run, samples, seed)
+    cfg, human, data, sample, u = learned.config, learned.human, learned.data, learned.sample, learned.u
+    p, domain = cfg["preferences"], cfg["domain"]["name"]
     norm = AffineRewardNormalizer(p["normalizer"], p["normalizer_steps"])
     norm.fit(u(sample["observation"], sample["action"]), sample["next", "reward"].squeeze(-1),
              sample["next", "terminated"])

@@ -1,0 +1,49 @@
+"""Reads a finished learned-EPS navigation run: its config, human, final ``u^_H`` and buffer.
+
+Shared by the benchmarks that look inside a run (``parked_reward.py``, ``surrogate_probe.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+
+from eps_torchrl.humans import make_human
+from eps_torchrl.humans.synthetic import SyntheticHuman
+from eps_torchrl.modules import SurrogateReward
+from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
+
+
+@dataclass
+class LearnedRun:
+    config: dict[str, Any]
+    human: SyntheticHuman  # the domain's default human, seed 0 (for the oracle's u_H)
+    reward: SurrogateReward  # the run's final u^_H
+    data: TensorDictBase  # every written buffer transition, flat
+    sample: TensorDictBase  # ``samples`` of them, drawn with ``seed`` (the normaliser's fit)
+
+    def u(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``u^_H``'s ensemble mean."""
+        return self.reward.predict(obs, action)[0].mean(-1)
+
+
+def load_learned_run(run: Path, samples: int = 4096, seed: int = 0) -> LearnedRun:
+    """The run's parts; refuses oracle, Bradley-Terry and driving runs with a clear error."""
+    state = load_checkpoint(run / "checkpoints" / "last.pt")
+    cfg = state["config"]
+    p, domain = cfg["preferences"], cfg["domain"]["name"]
+    if cfg.get("oracle") or p["model"] != "expectation" or domain not in ("d1", "d2", "d3", "d4"):
+        raise ValueError(f"{run} is not a learned-EPS run on a navigation domain (domain={domain!r}, "
+                         f"oracle={cfg.get('oracle')}, model={p['model']!r}); allowed: d1-d4, "
+                         "oracle=false, model='expectation'")
+    human = make_human(domain, seed=0)
+    reward = SurrogateReward(2, 2, members=p["members"], obs_range=(0.0, float(human.layout.size)))
+    reward.load_state_dict(state["hooks"]["0"]["reward"])
+    storage = restore_replay_buffer(state).storage
+    data = storage[: storage.shape[0]].reshape(-1)
+    sample = data[torch.randperm(data.shape[0], generator=torch.Generator().manual_seed(seed))[:samples]]
+    return LearnedRun(cfg, human, reward, data, sample)
