@@ -214,6 +214,8 @@ def test_task_reward_bound_caps_u_at_r_a_so_a_wall_or_a_loop_earns_no_more_than_
     assert (bounded.shaped_reward(raw) <= (1 + 3.0) * task + 1e-6).all()
     with pytest.raises(ValueError, match="bound='r_h' is not allowed; allowed: \\['none', 'task_reward'\\]"):
         ReshapedReward(surrogate, lam=1.0, bound="r_h")
+    with pytest.raises(ValueError, match="bound='task_reward' is not allowed with task_weight=0"):
+        ReshapedReward(surrogate, lam=1.0, task_weight=0.0, bound="task_reward")
 
 
 def test_negative_lambda_is_refused() -> None:

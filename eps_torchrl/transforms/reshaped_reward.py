@@ -131,6 +131,9 @@ class ReshapedReward(Transform):
             raise ValueError(f"lam={lam} is not allowed; allowed: lambda >= 0")
         if bound not in BOUNDS:
             raise ValueError(f"bound={bound!r} is not allowed; allowed: {list(BOUNDS)}")
+        if bound != "none" and task_weight == 0:
+            raise ValueError(f"bound={bound!r} is not allowed with task_weight=0 (no r_A in the reward); "
+                             "allowed: 'none'")
         self.bound = bound
         self.surrogate = surrogate
         self.lam = float(lam)
