@@ -21,7 +21,7 @@ from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buff
 @dataclass
 class LearnedRun:
     config: dict[str, Any]
-    human: SyntheticHuman  # the domain's default human, seed 0 (for the oracle's u_H)
+    human: SyntheticHuman  # the run's human (default or unbiased), seed 0: the oracle's u_H
     reward: SurrogateReward  # the run's final u^_H
     data: TensorDictBase  # every written buffer transition, flat
     sample: TensorDictBase  # ``samples`` of them, drawn with ``seed`` (the normaliser's fit)
@@ -40,7 +40,11 @@ def load_learned_run(run: Path, samples: int = 4096, seed: int = 0) -> LearnedRu
         raise ValueError(f"{run} is not a learned-EPS run on a navigation domain (domain={domain!r}, "
                          f"oracle={cfg.get('oracle')}, model={p['model']!r}); allowed: d1-d4, "
                          "oracle=false, model='expectation'")
-    human = make_human(domain, seed=0)
+    kind = cfg.get("human", {}).get("kind", "default")
+    if kind not in ("default", "unbiased"):
+        raise ValueError(f"{run} was labelled by human.kind={kind!r}, which has no oracle; allowed: "
+                         "'default', 'unbiased'")
+    human = make_human(domain, kind, seed=0)
     reward = SurrogateReward(2, 2, members=p["members"], obs_range=(0.0, float(human.layout.size)))
     reward.load_state_dict(state["hooks"]["0"]["reward"])
     storage = restore_replay_buffer(state).storage
