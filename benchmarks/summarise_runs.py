@@ -5,7 +5,7 @@ is read from it (``eps``, ``eps_oracle`` where ``oracle`` is true, ``eps_unbiase
 unbiased human, else its ``method``). Writes ``<out>/table.md`` and ``<out>/results.json``
 with the grid's own :func:`~eps_torchrl.reproduction.summarise` and ``markdown``.
 
-    python benchmarks/summarise_runs.py runs/bound/*/ --out benchmarks/results/bound_task_reward
+    python benchmarks/summarise_runs.py benchmarks/results/bound_task_reward/per_run/*/ --out benchmarks/results/bound_task_reward
 """
 
 from __future__ import annotations
