@@ -5,7 +5,8 @@ is read from it (``eps``, ``eps_oracle`` where ``oracle`` is true, ``eps_unbiase
 unbiased human, else its ``method``). Writes ``<out>/table.md`` and ``<out>/results.json``
 with the grid's own :func:`~eps_torchrl.reproduction.summarise` and ``markdown``.
 
-    python benchmarks/summarise_runs.py benchmarks/results/bound_task_reward/per_run/*/ --out benchmarks/results/bound_task_reward
+    B=benchmarks/results/bound_task_reward
+    python benchmarks/summarise_runs.py $B/per_run/*/ $B/lam0_unbounded/*.json --out $B
 """
 
 from __future__ import annotations
