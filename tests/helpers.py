@@ -1,4 +1,4 @@
-"""Test helpers: the repo root and loading recipe scripts as modules."""
+"""Test helpers: the repo root, loading recipe scripts as modules, a shaped buffer sample."""
 
 from __future__ import annotations
 
@@ -17,3 +17,22 @@ def load_recipe(name: str):
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
+
+
+def shaped_sample(cfg, task_weight: float, batch: int = 64):
+    """A preference recipe's shaping buffer filled with 4 x 20 seeded random steps of its
+    domain: returns a sampled batch and the normalised ``u`` of its state-actions (flat)."""
+    import torch
+
+    from eps_torchrl.envs import make_navigation
+    from eps_torchrl.training.config import validate
+    from eps_torchrl.training.preference_setup import build_preference_parts
+
+    layout = validate(cfg)
+    parts = build_preference_parts(cfg, layout, task_weight=task_weight)
+    env = make_navigation(layout, batch_size=4, seed=0)
+    torch.manual_seed(0)
+    parts.buffer.extend(env.rollout(20, break_when_any_done=False).transpose(0, 1))
+    sample = parts.buffer.sample(batch)
+    u = parts.shaping.normalizer(parts.shaping.surrogate(sample["observation"], sample["action"]))
+    return sample, u.reshape(-1)

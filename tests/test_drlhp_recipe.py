@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import REPO, load_recipe
+from helpers import REPO, load_recipe, shaped_sample
 from hydra import compose, initialize_config_dir
 from test_eps_recipe import TINY
 
@@ -36,20 +36,9 @@ def test_tiny_drlhp_run_learns_a_bradley_terry_ensemble_without_dynamics(tmp_pat
 
 def test_drlhp_trains_on_the_learned_reward_alone(tmp_path: Path) -> None:
     """A sampled batch's reward is lam * u_norm: the task reward does not enter it."""
-    from eps_torchrl.training.config import validate
-    from eps_torchrl.training.preference_setup import build_preference_parts
-
     cfg = config(tmp_path)
-    layout = validate(cfg)
-    parts = build_preference_parts(cfg, layout, task_weight=drlhp.TASK_WEIGHT)
-    from eps_torchrl.envs import make_navigation
-
-    env = make_navigation(layout, batch_size=4, seed=0)
-    torch.manual_seed(0)
-    parts.buffer.extend(env.rollout(20, break_when_any_done=False).transpose(0, 1))
-    sample = parts.buffer.sample(64)
-    u = parts.shaping.normalizer(parts.shaping.surrogate(sample["observation"], sample["action"]))
-    torch.testing.assert_close(sample["next", "reward"].squeeze(-1), cfg.lam * u.reshape(-1))
+    sample, u = shaped_sample(cfg, drlhp.TASK_WEIGHT)
+    torch.testing.assert_close(sample["next", "reward"].squeeze(-1), cfg.lam * u)
     assert not torch.allclose(sample["next", "reward"], sample["next", "task_reward"])
 
 

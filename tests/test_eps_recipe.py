@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import REPO, load_recipe
+from helpers import REPO, load_recipe, shaped_sample
 from hydra import compose, initialize_config_dir
 
 from eps_torchrl.preferences import PreferenceDataset
@@ -90,18 +90,7 @@ def test_bad_preference_config(tmp_path: Path, override: str, message: str) -> N
 def test_the_task_reward_bound_reaches_the_sampled_reward(tmp_path: Path) -> None:
     """With ``preferences.bound=task_reward`` a sampled batch's reward is
     ``r_A + lam * min(u_norm, r_A)``, never above ``(1 + lam) r_A``."""
-    from eps_torchrl.envs import make_navigation
-    from eps_torchrl.training.config import validate
-    from eps_torchrl.training.preference_setup import build_preference_parts
-
-    cfg = config(tmp_path, "lam=2.0", "preferences.bound=task_reward")
-    layout = validate(cfg)
-    parts = build_preference_parts(cfg, layout, task_weight=eps.TASK_WEIGHT)
-    env = make_navigation(layout, batch_size=4, seed=0)
-    torch.manual_seed(0)
-    parts.buffer.extend(env.rollout(20, break_when_any_done=False).transpose(0, 1))
-    sample = parts.buffer.sample(64)
+    sample, u = shaped_sample(config(tmp_path, "lam=2.0", "preferences.bound=task_reward"), eps.TASK_WEIGHT)
     task = sample["next", "task_reward"].squeeze(-1)
-    u = parts.shaping.normalizer(parts.shaping.surrogate(sample["observation"], sample["action"])).reshape(-1)
     assert (u > task).any() and (u < task).any()  # the bound acts on some steps, not all
     torch.testing.assert_close(sample["next", "reward"].squeeze(-1), task + 2.0 * torch.minimum(u, task))
