@@ -4,7 +4,7 @@ what its replay buffer holds: is the agent paid to stay away from a place, or ne
 Reads a navigation run's checkpoint (final ``u^_H``, replay buffer), fits its own normaliser
 on 4,096 buffer transitions, and prints ``u_norm`` and the oracle's ``u_H`` for a full-speed
 move up / east / west / down at each point (before any ``preferences.bound``), plus the
-buffer's goal and pit arrivals.
+buffer's goal and pit arrivals with their mean ``u_norm`` and ``r_A`` (labels saturate there).
 
     python benchmarks/surrogate_probe.py RUN --points 5.5,1.4 5.5,2.5 [--out FILE.json]
 """
@@ -42,9 +42,16 @@ def probe(run: Path, points: list[tuple[float, float]], samples: int = 4096, see
     norm.fit(u(sample["observation"], sample["action"]), sample["next", "reward"].squeeze(-1),
              sample["next", "terminated"])
     reward_a, ended = data["next", "reward"].squeeze(-1), data["next", "terminated"].squeeze(-1)
+    goal, pit = ended & (reward_a > 50), ended & (reward_a < -50)
     out = {"run": str(run), "domain": domain, "lam": float(cfg["lam"]), "bound": p.get("bound", "none"),
-           "buffer_transitions": data.shape[0], "buffer_goal_arrivals": int((ended & (reward_a > 50)).sum()),
-           "buffer_pit_entries": int((ended & (reward_a < -50)).sum()), "points": []}
+           "bound_steps": p.get("bound_steps", "all"),  # runs from before bound_steps capped every step
+           "buffer_transitions": data.shape[0], "buffer_goal_arrivals": int(goal.sum()),
+           "buffer_pit_entries": int(pit.sum()), "arrivals": {}, "points": []}
+    for name, where in (("goal", goal), ("pit", pit)):  # what u_norm learned of the decisive events
+        if where.any():
+            u_norm = norm(u(data["observation"][where], data["action"][where]))
+            out["arrivals"][name] = {"u_norm_mean": u_norm.mean().item(),
+                                     "r_a_mean": reward_a[where].mean().item()}
     for x, y in points:
         obs = torch.tensor([[x, y]])
         row = {"x": x, "y": y}
@@ -65,6 +72,8 @@ def main() -> None:
     r = probe(args.run, args.points)
     print(f"{args.run}: buffer {r['buffer_transitions']} transitions, {r['buffer_goal_arrivals']} goal "
           f"arrivals, {r['buffer_pit_entries']} pit entries")
+    for name, a in r["arrivals"].items():
+        print(f"  entering the {name}: mean u_norm {a['u_norm_mean']:+.2f}, mean r_A {a['r_a_mean']:+.2f}")
     for row in r["points"]:
         cells = "  ".join(f"{h} {row[h]['u_norm']:+6.2f} ({row[h]['oracle_u']:+6.2f})" for h in HEADINGS)
         print(f"({row['x']}, {row['y']}): u_norm (oracle)  {cells}")

@@ -11,6 +11,8 @@ from helpers import REPO, load_recipe, shaped_sample
 from hydra import compose, initialize_config_dir
 
 from eps_torchrl.preferences import PreferenceDataset
+from eps_torchrl.training.config import validate
+from eps_torchrl.training.preference_setup import build_preference_parts
 
 eps = load_recipe("eps_sac")
 TINY = ["frames=600", "collect.frames_per_batch=100", "collect.num_envs=4",
@@ -79,7 +81,9 @@ def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
      ("compare.sac_run=/nonexistent", "compare.sac_run='/nonexistent' is not allowed"),
      ("preferences.pessimism=1", "preferences.pessimism > 0 needs preferences.members >= 2"),
      ("preferences.bound=human",
-      "preferences.bound='human' is not allowed; allowed: ['none', 'task_reward']")],
+      "preferences.bound='human' is not allowed; allowed: ['none', 'task_reward']"),
+     ("preferences.bound_steps=first",
+      "preferences.bound_steps='first' is not allowed; allowed: ['nonterminal', 'all']")],
 )
 def test_bad_preference_config(tmp_path: Path, override: str, message: str) -> None:
     with pytest.raises(ValueError) as err:
@@ -89,8 +93,16 @@ def test_bad_preference_config(tmp_path: Path, override: str, message: str) -> N
 
 def test_the_task_reward_bound_reaches_the_sampled_reward(tmp_path: Path) -> None:
     """With ``preferences.bound=task_reward`` a sampled batch's reward is
-    ``r_A + lam * min(u_norm, r_A)``, never above ``(1 + lam) r_A``."""
-    sample, u = shaped_sample(config(tmp_path, "lam=2.0", "preferences.bound=task_reward"), eps.TASK_WEIGHT)
-    task = sample["next", "task_reward"].squeeze(-1)
-    assert (u > task).any() and (u < task).any()  # the bound acts on some steps, not all
-    torch.testing.assert_close(sample["next", "reward"].squeeze(-1), task + 2.0 * torch.minimum(u, task))
+    ``r_A + lam * min(u_norm, r_A)`` on the steps that go on, never above ``(1 + lam) r_A``;
+    ``preferences.bound_steps`` reaches the transform (its effect on episode-ending steps is
+    tested on the transform itself, as a few random steps seldom end an episode)."""
+    for steps in ("nonterminal", "all"):
+        cfg = config(tmp_path / steps, "lam=2.0", "preferences.bound=task_reward",
+                     f"preferences.bound_steps={steps}")
+        parts = build_preference_parts(cfg, validate(cfg), task_weight=eps.TASK_WEIGHT)
+        assert parts.shaping.bound_steps == steps
+        sample, u = shaped_sample(cfg, eps.TASK_WEIGHT)
+        task = sample["next", "task_reward"].squeeze(-1)
+        assert not sample["next", "terminated"].any()
+        assert (u > task).any() and (u < task).any()  # the bound acts on some steps, not all
+        torch.testing.assert_close(sample["next", "reward"].squeeze(-1), task + 2.0 * torch.minimum(u, task))

@@ -201,6 +201,7 @@ def test_task_reward_bound_caps_u_at_r_a_so_a_wall_or_a_loop_earns_no_more_than_
     changes nothing."""
     raw = filled_buffer(800).storage[:100].reshape(-1)
     raw["next", "reward"] = torch.full_like(raw["next", "reward"], -1.0)  # a standing step's r_A
+    raw["next", "terminated"] = torch.zeros_like(raw["next", "terminated"])  # steps that go on
     wall = raw["observation"][:, 0] > 3.5  # where the learned u is wrong
     surrogate = lambda obs, act: torch.where(obs[..., 0] > 3.5, 4.0, -3.0)  # noqa: E731
     free = ReshapedReward(surrogate, lam=3.0)
@@ -216,6 +217,38 @@ def test_task_reward_bound_caps_u_at_r_a_so_a_wall_or_a_loop_earns_no_more_than_
         ReshapedReward(surrogate, lam=1.0, bound="r_h")
     with pytest.raises(ValueError, match="bound='task_reward' is not allowed with task_weight=0"):
         ReshapedReward(surrogate, lam=1.0, task_weight=0.0, bound="task_reward")
+
+
+def test_the_bound_leaves_episode_ending_steps_uncapped_unless_told() -> None:
+    """Saturated labels learn the pit as "low enough" (u far above its r_A of -100) and the
+    goal as "high enough" (far below +100): capping them would cost the pit (1 + lambda) * 100
+    and leave the goal's pay as it is. By default the bound caps the steps that go on only."""
+    raw = filled_buffer(800).storage[:100].reshape(-1)
+    n = raw.shape[0]
+    pit, goal = torch.zeros(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool)
+    pit[::20], goal[10::20] = True, True
+    raw["next", "terminated"] = (pit | goal).unsqueeze(-1)
+    raw["next", "reward"] = torch.where(pit, -100.0, torch.where(goal, 100.0, -1.0)).unsqueeze(-1)
+    surrogate = lambda obs, act: torch.where(obs[..., 0] > 3.5, 4.0, -3.0)  # noqa: E731
+    free = ReshapedReward(surrogate, lam=2.0)
+    default = ReshapedReward(surrogate, lam=2.0, bound="task_reward")
+    every = ReshapedReward(surrogate, lam=2.0, bound="task_reward", bound_steps="all")
+    for shaping in (free, default, every):
+        shaping.refit(raw)
+    assert default.bound_steps == "nonterminal"
+    task = raw["next", "reward"].squeeze(-1)
+    u = free.normalizer(surrogate(raw["observation"], raw["action"]))
+    on = ~(pit | goal)
+    assert (u[on] > task[on]).any()  # the cap binds on some steps that go on
+    for shaping in (default, every):
+        torch.testing.assert_close(shaping.shaped_reward(raw).squeeze(-1)[on],
+                                   task[on] + 2.0 * torch.minimum(u[on], task[on]))
+        torch.testing.assert_close(shaping.shaped_reward(raw)[goal], free.shaped_reward(raw)[goal])
+    torch.testing.assert_close(default.shaped_reward(raw)[pit], free.shaped_reward(raw)[pit])
+    torch.testing.assert_close(every.shaped_reward(raw)[pit], torch.full_like(task[pit], -300.0).unsqueeze(-1))
+    allowed = "allowed: \\['nonterminal', 'all'\\]"
+    with pytest.raises(ValueError, match=f"bound_steps='first' is not allowed; {allowed}"):
+        ReshapedReward(surrogate, lam=1.0, bound="task_reward", bound_steps="first")
 
 
 def test_negative_lambda_is_refused() -> None:

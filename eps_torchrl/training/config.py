@@ -111,6 +111,7 @@ class PreferenceConfig:
     recent_frames: int = 0  # > 0: query segments from the last this many frames (0: whole buffer)
     pessimism: float = 0.0  # reshape with mean - pessimism * std over the reward ensemble
     bound: str = "none"  # none | task_reward (u_norm <= r_A, as u_H = R_H - KL when R_H = r_A)
+    bound_steps: str = "nonterminal"  # the bound caps nonterminal transitions | all
 
 
 WORLDS = ("agent", "human")
@@ -296,6 +297,9 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
         if cfg.preferences.bound not in BOUNDS:
             raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed; "
                               f"allowed: {list(BOUNDS)}")
+        if cfg.preferences.bound_steps not in STEPS:
+            raise ConfigError(f"preferences.bound_steps={cfg.preferences.bound_steps!r} is not allowed; "
+                              f"allowed: {list(STEPS)}")
         if cfg.preferences.bound != "none" and cfg.method != "eps":
             raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed for "
                               f"method={cfg.method!r} (it needs r_A in the reward, R_H = r_A); allowed: 'none'")

@@ -129,6 +129,7 @@ def build_preference_parts(cfg: DictConfig, layout: Layout | DrivingDomain,
         dynamics, reward = _learners(cfg, layout)
         surrogate = ensemble_mean(reward, pessimism=p.pessimism)
     shaping = ReshapedReward(surrogate, lam=cfg.lam, task_weight=task_weight, bound=p.bound,
+                             bound_steps=p.bound_steps,
                              normalizer=AffineRewardNormalizer(p.normalizer, p.normalizer_steps))
     buffer = make_replay_buffer(cfg, transform=shaping)  # reward recomputed at every sample
     schedule = PreferenceSchedule(

@@ -52,6 +52,18 @@ An upper bound (``bound``):
   driving raters (their ``R_H`` is their own rating). ``r_A`` is the realised one, so where
   the progress reward is noisy the bound is a little pessimistic.
 
+Which steps the bound caps (``bound_steps``), for the reason the normaliser skips terminal steps:
+
+- ``"nonterminal"`` (default): only transitions that do not end the episode. At the goal and
+  the pit the labels saturate, so ``u^_H`` is learned there only as "large / small enough"
+  (about +5 / -6 on D1 buffers, where ``r_A`` is +100 / -100). Capping those steps binds on one
+  side only: at the pit ``min(-6, -100) = -100``, at the goal ``min(+5, +100) = +5``. The
+  pit then costs ``(1 + lambda) 100`` while the goal pays ``100 + 5``; on D1, whose goal lies
+  beside the pit, three learned-EPS runs (lambda 1) with the bound on every step parked short of
+  the east column in two seeds, their critic 100 lower at the column's top than at its foot,
+  and their buffers held no goal arrival.
+- ``"all"``: every transition (the bound as first built).
+
 The statistics are refitted with ``u^_H``, so a constant shift of a refit never changes
 ``r~``. With ``"shift"`` or ``"affine"`` an unbiased human (``u^_H ~ r_A``) gives
 ``r~ ~ (1 + lambda) r_A``, and on average over the buffer the constant pays no more for ending
@@ -121,11 +133,13 @@ class ReshapedReward(Transform):
         normalizer: the affine normaliser; refit it with :meth:`refit` after ``u`` changes.
         task_weight: weight of ``r_A`` (1 for EPS; 0 gives DRLHP's ``r~ = u_norm``).
         bound: ``"task_reward"`` caps ``u_norm`` at ``r_A`` (``u_H <= R_H = r_A``; module doc).
+        bound_steps: ``"nonterminal"`` caps only steps that do not end the episode; ``"all"``
+            every step (module doc).
     """
 
     def __init__(self, surrogate: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], lam: float,
                  normalizer: AffineRewardNormalizer | None = None, task_weight: float = 1.0,
-                 bound: str = "none") -> None:
+                 bound: str = "none", bound_steps: str = "nonterminal") -> None:
         super().__init__(in_keys=["observation", "action", REWARD], out_keys=[REWARD, TASK_REWARD])
         if not lam >= 0:
             raise ValueError(f"lam={lam} is not allowed; allowed: lambda >= 0")
@@ -134,7 +148,9 @@ class ReshapedReward(Transform):
         if bound != "none" and task_weight == 0:
             raise ValueError(f"bound={bound!r} is not allowed with task_weight=0 (no r_A in the reward); "
                              "allowed: 'none'")
-        self.bound = bound
+        if bound_steps not in STEPS:
+            raise ValueError(f"bound_steps={bound_steps!r} is not allowed; allowed: {list(STEPS)}")
+        self.bound, self.bound_steps = bound, bound_steps
         self.surrogate = surrogate
         self.lam = float(lam)
         self.task_weight = float(task_weight)
@@ -151,7 +167,11 @@ class ReshapedReward(Transform):
         task = td.get(REWARD)
         u = self.normalizer(self.surrogate(td["observation"], td["action"])).reshape(task.shape)
         if self.bound == "task_reward":
-            u = torch.minimum(u, task)
+            capped = torch.minimum(u, task)
+            terminal = td.get(TERMINATED, None)
+            if self.bound_steps == "nonterminal" and terminal is not None:
+                capped = torch.where(terminal.reshape(task.shape).bool(), u, capped)
+            u = capped
         return self.task_weight * task + self.lam * u
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
