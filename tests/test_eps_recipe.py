@@ -33,6 +33,7 @@ def test_tiny_eps_run_writes_the_contract_and_its_preferences(tmp_path: Path) ->
     saved = json.loads((tmp_path / "eval.json").read_text())
     assert saved == result
     assert saved["method"] == "eps" and saved["lam"] == 1.0 and saved["queries"] == 40
+    assert saved["bound"] == "none" and "bound_steps" not in saved
     for key in ("return_mean", "success_rate", "explicability", "preference_accuracy"):
         assert key in saved
     assert 0.0 <= saved["preference_accuracy"] <= 1.0

@@ -152,8 +152,10 @@ def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout |
     """Saves the answers and measures the model on 1,000 fresh pairs and a fresh copy of her."""
     hook = parts.hook
     extra: dict[str, Any] = {"lam": cfg.lam, "human": cfg.human.kind, "oracle": cfg.oracle,
-                             "queries": len(hook.dataset), "preference_accuracy": None,
-                             "measured_with": parts.human.name}
+                             "bound": parts.shaping.bound, "queries": len(hook.dataset),
+                             "preference_accuracy": None, "measured_with": parts.human.name}
+    if parts.shaping.bound != "none":
+        extra["bound_steps"] = parts.shaping.bound_steps
     if len(hook.dataset):
         hook.dataset.save(run_dir / "preferences.npz")
     if parts.reward is not None and len(hook.dataset) and cfg.human.kind not in WEB_KINDS:
