@@ -2,7 +2,8 @@
 
 Each input is a run folder (its ``eval.json``) or an ``eval.json``-shaped file; the method
 is read from it (``eps``, ``eps_oracle`` where ``oracle`` is true, ``eps_unbiased`` for the
-unbiased human, else its ``method``). Writes ``<out>/table.md`` and ``<out>/results.json``
+unbiased human, else its ``method``); a folder's ``comparisons.json`` (from ``compare_runs.py``)
+is added to its eval.json. Writes ``<out>/table.md`` and ``<out>/results.json``
 with the grid's own :func:`~eps_torchrl.reproduction.summarise` and ``markdown``.
 
     B=benchmarks/results/bound_task_reward
@@ -29,10 +30,15 @@ def grid_method(result: dict[str, Any]) -> str:
 
 
 def load(path: Path) -> dict[str, Any]:
+    """A run's eval.json, with its ``comparisons.json`` (``compare_runs.py``) where it has one."""
     file = path / "eval.json" if path.is_dir() else path
     if not file.is_file() or file.suffix != ".json":
         raise FileNotFoundError(f"{path} has no eval.json (allowed: a finished run folder, an eval.json file)")
-    return json.loads(file.read_text())
+    result = json.loads(file.read_text())
+    added = path / "comparisons.json"
+    if path.is_dir() and added.is_file():
+        result.update(json.loads(added.read_text()))
+    return result
 
 
 def main() -> None:
