@@ -10,12 +10,14 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 
 from eps_torchrl.humans import make_human
 from eps_torchrl.humans.synthetic import SyntheticHuman
 from eps_torchrl.modules import SurrogateReward
 from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
+from eps_torchrl.training.config import resolved_bound
 
 
 @dataclass
@@ -25,6 +27,7 @@ class LearnedRun:
     reward: SurrogateReward  # the run's final u^_H
     data: TensorDictBase  # every written buffer transition, flat
     sample: TensorDictBase  # ``samples`` of them, drawn with ``seed`` (the normaliser's fit)
+    bound: str  # the preferences.bound it trained with ("auto" resolved)
 
     def u(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``u^_H``'s ensemble mean."""
@@ -50,4 +53,7 @@ def load_learned_run(run: Path, samples: int = 4096, seed: int = 0) -> LearnedRu
     storage = restore_replay_buffer(state).storage
     data = storage[: storage.shape[0]].reshape(-1)
     sample = data[torch.randperm(data.shape[0], generator=torch.Generator().manual_seed(seed))[:samples]]
-    return LearnedRun(cfg, human, reward, data, sample)
+    bound = p.get("bound", "none")  # runs from before the key had none
+    if bound == "auto":
+        bound = resolved_bound(OmegaConf.create(cfg))
+    return LearnedRun(cfg, human, reward, data, sample, bound)

@@ -43,8 +43,8 @@ def probe(run: Path, points: list[tuple[float, float]], samples: int = 4096, see
              sample["next", "terminated"])
     reward_a, ended = data["next", "reward"].squeeze(-1), data["next", "terminated"].squeeze(-1)
     goal, pit = ended & (reward_a > 50), ended & (reward_a < -50)
-    out = {"run": str(run), "domain": domain, "lam": float(cfg["lam"]), "bound": p.get("bound", "none"),
-           "bound_steps": p.get("bound_steps", "all"),  # runs from before bound_steps capped every step
+    out = {"run": str(run), "domain": domain, "lam": float(cfg["lam"]), "bound": learned.bound,
+           "bound_steps": p.get("bound_steps", "all"),  # runs from before it capped every step
            "buffer_transitions": data.shape[0], "buffer_goal_arrivals": int(goal.sum()),
            "buffer_pit_entries": int(pit.sum()), "arrivals": {}, "points": []}
     for name, where in (("goal", goal), ("pit", pit)):  # what u_norm learned of the decisive events

@@ -27,6 +27,7 @@ def test_tiny_drlhp_run_learns_a_bradley_terry_ensemble_without_dynamics(tmp_pat
     result = drlhp.train_drlhp(cfg)
     assert json.loads((tmp_path / "eval.json").read_text()) == result
     assert result["method"] == "drlhp" and result["queries"] == 40
+    assert result["bound"] == "none"  # auto: no r_A in its reward
     assert 0.0 <= result["preference_accuracy"] <= 1.0
     assert len(PreferenceDataset.load(tmp_path / "preferences.npz")) == 40
     hook = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]

@@ -11,7 +11,7 @@ from helpers import REPO, load_recipe, shaped_sample
 from hydra import compose, initialize_config_dir
 
 from eps_torchrl.preferences import PreferenceDataset
-from eps_torchrl.training.config import validate
+from eps_torchrl.training.config import resolved_bound, validate
 from eps_torchrl.training.preference_setup import build_preference_parts
 
 eps = load_recipe("eps_sac")
@@ -33,7 +33,7 @@ def test_tiny_eps_run_writes_the_contract_and_its_preferences(tmp_path: Path) ->
     saved = json.loads((tmp_path / "eval.json").read_text())
     assert saved == result
     assert saved["method"] == "eps" and saved["lam"] == 1.0 and saved["queries"] == 40
-    assert saved["bound"] == "none" and "bound_steps" not in saved
+    assert saved["bound"] == "task_reward" and saved["bound_steps"] == "nonterminal"  # auto, R_H = r_A
     for key in ("return_mean", "success_rate", "explicability", "preference_accuracy"):
         assert key in saved
     assert 0.0 <= saved["preference_accuracy"] <= 1.0
@@ -82,7 +82,7 @@ def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
      ("compare.sac_run=/nonexistent", "compare.sac_run='/nonexistent' is not allowed"),
      ("preferences.pessimism=1", "preferences.pessimism > 0 needs preferences.members >= 2"),
      ("preferences.bound=human",
-      "preferences.bound='human' is not allowed; allowed: ['none', 'task_reward']"),
+      "preferences.bound='human' is not allowed; allowed: ['auto', 'none', 'task_reward']"),
      ("preferences.bound_steps=first",
       "preferences.bound_steps='first' is not allowed; allowed: ['nonterminal', 'all']")],
 )
@@ -107,3 +107,15 @@ def test_the_task_reward_bound_reaches_the_sampled_reward(tmp_path: Path) -> Non
         assert not sample["next", "terminated"].any()
         assert (u > task).any() and (u < task).any()  # the bound acts on some steps, not all
         torch.testing.assert_close(sample["next", "reward"].squeeze(-1), task + 2.0 * torch.minimum(u, task))
+
+@pytest.mark.parametrize(
+    ("overrides", "bound"),
+    [((), "task_reward"), (("human=unbiased",), "task_reward"), (("domain=d3", "lam=3.0"), "task_reward"),
+     (("oracle=true",), "none"), (("human=web",), "none"), (("human=web_async",), "none"),
+     (("preferences.bound=none",), "none"), (("oracle=true", "preferences.bound=task_reward"), "task_reward")],
+)
+def test_the_automatic_bound_is_on_where_r_h_is_r_a(tmp_path: Path, overrides: tuple[str, ...],
+                                                     bound: str) -> None:
+    """``preferences.bound=auto`` (the default) caps learned EPS labelled by a synthetic human of a
+    navigation domain (footnote 1: ``R_H = r_A``); not the oracle, nor people; a chosen value stays."""
+    assert resolved_bound(config(tmp_path, *overrides)) == bound

@@ -299,6 +299,7 @@ def test_eps_on_highway_learns_from_the_panel(tmp_path: Path) -> None:
     result = eps.train_eps(compose_recipe("eps_sac", tmp_path, "lam=2.0"))
     assert json.loads((tmp_path / "eval.json").read_text()) == result
     assert result["queries"] == 30 and result["measured_with"] == "typical"
+    assert result["bound"] == "none"  # auto: the raters' R_H is their own rating
     assert 0.0 <= result["preference_accuracy"] <= 1.0 and math.isfinite(result["explicability"])
     data = PreferenceDataset.load(tmp_path / "preferences.npz")
     assert all(name.startswith("train") for name in data.annotators)

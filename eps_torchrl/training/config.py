@@ -110,8 +110,29 @@ class PreferenceConfig:
     selector: str = "entropy"  # uniform | entropy | disagreement
     recent_frames: int = 0  # > 0: query segments from the last this many frames (0: whole buffer)
     pessimism: float = 0.0  # reshape with mean - pessimism * std over the reward ensemble
-    bound: str = "none"  # none | task_reward (u_norm <= r_A, as u_H = R_H - KL when R_H = r_A)
+    # auto (task_reward where R_H = r_A is known, see resolved_bound) | none | task_reward
+    # (u_norm <= r_A, as u_H = R_H - KL when R_H = r_A)
+    bound: str = "auto"
     bound_steps: str = "nonterminal"  # the bound caps nonterminal transitions | all
+
+
+BOUND_CHOICES = ("auto", *BOUNDS)
+SYNTHETIC_HUMANS = ("default", "unbiased")
+
+
+def resolved_bound(cfg: DictConfig) -> str:
+    """The ``preferences.bound`` a run uses. ``"auto"`` is ``"task_reward"`` where ``R_H = r_A`` is
+    known: learned EPS (``r_A`` in its reward) labelled by a synthetic human of a navigation
+    domain (the appendix's footnote 1). Elsewhere it is ``"none"``: DRLHP, the driving raters (their
+    own ``R_H``), people labelling (``R_H`` unknown), and the oracle (its exact ``u_H`` needs no
+    guard against a fit's errors)."""
+    bound = cfg.preferences.bound
+    if bound != "auto":
+        return bound
+    navigation = cfg.domain.get("kind", "navigation") != "driving"
+    learned_eps = cfg.method == "eps" and not cfg.get("oracle", False)
+    synthetic = cfg.get("human", {}).get("kind", "default") in SYNTHETIC_HUMANS
+    return "task_reward" if navigation and learned_eps and synthetic else "none"
 
 
 WORLDS = ("agent", "human")
@@ -294,13 +315,13 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
             raise ConfigError(f"preferences.normalizer_steps={cfg.preferences.normalizer_steps!r} is not "
                               f"allowed; allowed: {list(STEPS)}")
         _positive("preferences.pessimism", cfg.preferences.pessimism, allow_zero=True)
-        if cfg.preferences.bound not in BOUNDS:
+        if cfg.preferences.bound not in BOUND_CHOICES:
             raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed; "
-                              f"allowed: {list(BOUNDS)}")
+                              f"allowed: {list(BOUND_CHOICES)}")
         if cfg.preferences.bound_steps not in STEPS:
             raise ConfigError(f"preferences.bound_steps={cfg.preferences.bound_steps!r} is not allowed; "
                               f"allowed: {list(STEPS)}")
-        if cfg.preferences.bound != "none" and cfg.method != "eps":
+        if cfg.preferences.bound == "task_reward" and cfg.method != "eps":
             raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed for "
                               f"method={cfg.method!r} (it needs r_A in the reward, R_H = r_A); allowed: 'none'")
         if cfg.preferences.pessimism > 0 and cfg.preferences.members < 2:
@@ -335,7 +356,7 @@ def _driving_domain(cfg: DictConfig, spec: dict) -> DrivingDomain:
     if "human" in cfg and cfg.human.kind not in ("default", "unbiased"):
         raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed for domain=highway (its raters are "
                           "synthetic); allowed: 'default', 'unbiased'")
-    if "preferences" in cfg and cfg.preferences.bound != "none":
+    if "preferences" in cfg and cfg.preferences.bound == "task_reward":
         raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed for domain=highway (the "
                           "raters' R_H is their own rating, not r_A); allowed: 'none'")
     if "compare" in cfg and (cfg.compare.sac_run or cfg.compare.expected_run):

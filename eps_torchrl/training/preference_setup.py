@@ -17,6 +17,7 @@ from eps_torchrl.humans.scoring import ScoringLabeler
 from eps_torchrl.modules import GaussianDynamics, SurrogateReward
 from eps_torchrl.preferences import make_selector, sample_pairs
 from eps_torchrl.preferences.models import preference_accuracy
+from eps_torchrl.training.config import resolved_bound
 from eps_torchrl.training.preference_hook import Labeler, PreferenceLearningHook, PreferenceSchedule
 from eps_torchrl.training.run import make_replay_buffer
 from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward, ensemble_mean
@@ -128,7 +129,7 @@ def build_preference_parts(cfg: DictConfig, layout: Layout | DrivingDomain,
     else:
         dynamics, reward = _learners(cfg, layout)
         surrogate = ensemble_mean(reward, pessimism=p.pessimism)
-    shaping = ReshapedReward(surrogate, lam=cfg.lam, task_weight=task_weight, bound=p.bound,
+    shaping = ReshapedReward(surrogate, lam=cfg.lam, task_weight=task_weight, bound=resolved_bound(cfg),
                              bound_steps=p.bound_steps,
                              normalizer=AffineRewardNormalizer(p.normalizer, p.normalizer_steps))
     buffer = make_replay_buffer(cfg, transform=shaping)  # reward recomputed at every sample
