@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--frames", type=int, help="override every run's budget (default: the recipes')")
     ap.add_argument("--eps-overrides", nargs="+", default=[], metavar="KEY=VALUE",
-                    help="overrides for the EPS runs only, e.g. preferences.bound=task_reward")
+                    help="overrides for the EPS runs only, e.g. preferences.bound=none (the default before)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--address", help="a Ray cluster address (default: start Ray on this machine)")
     ap.add_argument("--num-cpus", type=int, help="CPUs for local Ray (default: all)")

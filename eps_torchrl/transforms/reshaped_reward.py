@@ -58,11 +58,14 @@ Which steps the bound caps (``bound_steps``), for the reason the normaliser skip
   the pit the labels saturate, so ``u^_H`` is learned there only as "large / small enough"
   (about +5 / -6 on D1 buffers, where ``r_A`` is +100 / -100). Capping those steps binds on one
   side only: at the pit ``min(-6, -100) = -100``, at the goal ``min(+5, +100) = +5``. The
-  pit then costs ``(1 + lambda) 100`` while the goal pays ``100 + 5``; on D1, whose goal lies
-  beside the pit, three learned-EPS runs (lambda 1) with the bound on every step parked short of
-  the east column in two seeds, their critic 100 lower at the column's top than at its foot,
-  and their buffers held no goal arrival.
+  pit then costs ``(1 + lambda) 100`` while the goal pays ``100 + 5``. On D1, whose goal lies
+  beside the pit, learned EPS at lambda 1 with every step capped parked on the bottom row at
+  two seeds of three, with no goal arrival in its buffer and a critic 74-106 lower at the top of
+  the east column than at its foot; capping only the steps that go on, all three seeds arrive.
 - ``"all"``: every transition (the bound as first built).
+
+The recipes' ``preferences.bound=auto`` (their default) turns the bound on for learned EPS
+labelled by a synthetic human of a navigation domain, where ``R_H = r_A`` is known.
 
 The statistics are refitted with ``u^_H``, so a constant shift of a refit never changes
 ``r~``. With ``"shift"`` or ``"affine"`` an unbiased human (``u^_H ~ r_A``) gives
