@@ -1,4 +1,4 @@
-"""Reads a finished learned-EPS navigation run: its config, human, final ``u^_H`` and buffer.
+"""Reads a finished learned-EPS navigation run: its config, human, final ``u^_H``, buffer and critic.
 
 Shared by the benchmarks that look inside a run (``parked_reward.py``, ``surrogate_probe.py``).
 """
@@ -11,13 +11,15 @@ from typing import Any
 
 import torch
 from omegaconf import OmegaConf
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
+from torchrl.objectives import SACLoss
 
 from eps_torchrl.humans import make_human
 from eps_torchrl.humans.synthetic import SyntheticHuman
 from eps_torchrl.modules import SurrogateReward
 from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
 from eps_torchrl.training.config import resolved_bound
+from eps_torchrl.training.run import make_sac, make_training_env
 
 
 @dataclass
@@ -28,6 +30,16 @@ class LearnedRun:
     data: TensorDictBase  # every written buffer transition, flat
     sample: TensorDictBase  # ``samples`` of them, drawn with ``seed`` (the normaliser's fit)
     bound: str  # the preferences.bound it trained with ("auto" resolved)
+    critic: SACLoss  # its final SAC loss module (twin Q-networks and their parameters)
+
+    def q(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The critic's value, the minimum over its twin Q-networks (what SAC's actor maximises)."""
+        loss, td = self.critic, TensorDict({"observation": obs, "action": action}, obs.shape[:-1])
+        values = []
+        for params in loss.qvalue_network_params.unbind(0):
+            with params.to_module(loss.qvalue_network):
+                values.append(loss.qvalue_network(td.clone())["state_action_value"].squeeze(-1))
+        return torch.stack(values).min(0).values
 
     def u(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``u^_H``'s ensemble mean."""
@@ -56,4 +68,7 @@ def load_learned_run(run: Path, samples: int = 4096, seed: int = 0) -> LearnedRu
     bound = p.get("bound", "none")  # runs from before the key had none
     if bound == "auto":
         bound = resolved_bound(OmegaConf.create(cfg))
-    return LearnedRun(cfg, human, reward, data, sample, bound)
+    config = OmegaConf.merge({"world": "agent"}, OmegaConf.create(cfg))
+    updater = make_sac(config, make_training_env(config, human.layout))
+    updater.load_state_dict(state["updater"])
+    return LearnedRun(cfg, human, reward, data, sample, bound, updater.loss)

@@ -3,8 +3,9 @@ what its replay buffer holds: is the agent paid to stay away from a place, or ne
 
 Reads a navigation run's checkpoint (final ``u^_H``, replay buffer), fits its own normaliser
 on 4,096 buffer transitions, and prints ``u_norm`` and the oracle's ``u_H`` for a full-speed
-move up / east / west / down at each point (before any ``preferences.bound``), plus the
-buffer's goal and pit arrivals with their mean ``u_norm`` and ``r_A`` (labels saturate there).
+move up / east / west / down at each point (before any ``preferences.bound``) with the run's
+critic value of that move (twin-Q minimum: what the actor maximises), plus the buffer's goal
+and pit arrivals with their mean ``u_norm`` and ``r_A`` (labels saturate there).
 
     python benchmarks/surrogate_probe.py RUN --points 5.5,1.4 5.5,2.5 [--out FILE.json]
 """
@@ -58,7 +59,8 @@ def probe(run: Path, points: list[tuple[float, float]], samples: int = 4096, see
         for name, heading in HEADINGS.items():
             act = torch.tensor([[1.0, heading / math.pi]])
             row[name] = {"u_norm": norm(u(obs, act)).item(),
-                         "oracle_u": human.oracle_surrogate(obs, act, samples=64).item()}
+                         "oracle_u": human.oracle_surrogate(obs, act, samples=64).item(),
+                         "critic_q": learned.q(obs, act).item()}
         out["points"].append(row)
     return out
 
@@ -75,8 +77,9 @@ def main() -> None:
     for name, a in r["arrivals"].items():
         print(f"  entering the {name}: mean u_norm {a['u_norm_mean']:+.2f}, mean r_A {a['r_a_mean']:+.2f}")
     for row in r["points"]:
-        cells = "  ".join(f"{h} {row[h]['u_norm']:+6.2f} ({row[h]['oracle_u']:+6.2f})" for h in HEADINGS)
-        print(f"({row['x']}, {row['y']}): u_norm (oracle)  {cells}")
+        cells = "  ".join(f"{h} {c['u_norm']:+6.2f} ({c['oracle_u']:+6.2f}) [{c['critic_q']:+7.1f}]"
+                          for h, c in ((h, row[h]) for h in HEADINGS))
+        print(f"({row['x']}, {row['y']}): u_norm (oracle) [critic Q]  {cells}")
     if args.out:
         args.out.write_text(json.dumps(r, indent=1))
 

@@ -60,8 +60,9 @@ Which steps the bound caps (``bound_steps``), for the reason the normaliser skip
   side only: at the pit ``min(-6, -100) = -100``, at the goal ``min(+5, +100) = +5``. The
   pit then costs ``(1 + lambda) 100`` while the goal pays ``100 + 5``. On D1, whose goal lies
   beside the pit, learned EPS at lambda 1 with every step capped parked on the bottom row at
-  two seeds of three, with no goal arrival in its buffer and a critic 74-106 lower at the top of
-  the east column than at its foot; capping only the steps that go on, all three seeds arrive.
+  two seeds of three, with no goal arrival in its buffer and a critic 81-109 lower for moving
+  up at the top of the east column than at its foot; capping only the steps that go on, all
+  three seeds arrive.
 - ``"all"``: every transition (the bound as first built).
 
 The recipes' ``preferences.bound=auto`` (their default) turns the bound on for learned EPS
