@@ -108,6 +108,7 @@ def test_the_task_reward_bound_reaches_the_sampled_reward(tmp_path: Path) -> Non
         assert (u > task).any() and (u < task).any()  # the bound acts on some steps, not all
         torch.testing.assert_close(sample["next", "reward"].squeeze(-1), task + 2.0 * torch.minimum(u, task))
 
+
 @pytest.mark.parametrize(
     ("overrides", "bound"),
     [((), "task_reward"), (("human=unbiased",), "task_reward"), (("domain=d3", "lam=3.0"), "task_reward"),
