@@ -2,7 +2,9 @@
 
 Measures what the recipe would have written with ``compare.sac_run`` / ``compare.expected_run``
 (win rate against SAC, path distances to SAC's and her expected paths) from the runs' saved
-episodes, with the run's own human, and writes them to ``<run>/comparisons.json``, which
+episodes, with the run's own human (her default labeler settings: her ``beta`` sets the win
+rate, so a run labelled with another ``human.beta`` needs the recipe's own ``compare.*``), and
+writes them to ``<run>/comparisons.json``, which
 ``summarise_runs.py`` adds to the run's eval.json. The recipe's eval.json is left as it was.
 
     python benchmarks/compare_runs.py runs/x/d1_lam1.0_seed0 --sac-run runs/x/sac_d1_seed0 \
@@ -18,6 +20,7 @@ from pathlib import Path
 from eps_torchrl.evaluation.measures import comparisons
 from eps_torchrl.evaluation.rollouts import load_trajectories
 from eps_torchrl.humans import make_human
+from eps_torchrl.training.config import SYNTHETIC_HUMANS
 from eps_torchrl.utils.atomic import atomic_write
 
 
@@ -25,8 +28,8 @@ def compare(run: Path, sac_run: Path | None, expected_run: Path | None) -> dict[
     """The run's comparisons, measured as its recipe does (its domain, its human and seed)."""
     result = json.loads((run / "eval.json").read_text())
     kind = result.get("human", "default")
-    if kind not in ("default", "unbiased"):
-        raise ValueError(f"{run} was labelled by human={kind!r}; allowed: 'default', 'unbiased' (synthetic)")
+    if kind not in SYNTHETIC_HUMANS:
+        raise ValueError(f"{run} was labelled by human={kind!r}; allowed: {list(SYNTHETIC_HUMANS)} (synthetic)")
     human = make_human(result["domain"], kind, seed=int(result["seed"]))
     return comparisons(human, load_trajectories(run / "eval_trajectories.pt"), sac_run, expected_run)
 

@@ -6,6 +6,7 @@ Shared by the benchmarks that look inside a run (``parked_reward.py``, ``surroga
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,7 @@ from eps_torchrl.humans import make_human
 from eps_torchrl.humans.synthetic import SyntheticHuman
 from eps_torchrl.modules import SurrogateReward
 from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
-from eps_torchrl.training.config import resolved_bound
+from eps_torchrl.training.config import SYNTHETIC_HUMANS, resolved_bound
 from eps_torchrl.training.run import make_sac, make_training_env
 
 
@@ -30,7 +31,15 @@ class LearnedRun:
     data: TensorDictBase  # every written buffer transition, flat
     sample: TensorDictBase  # ``samples`` of them, drawn with ``seed`` (the normaliser's fit)
     bound: str  # the preferences.bound it trained with ("auto" resolved)
-    critic: SACLoss  # its final SAC loss module (twin Q-networks and their parameters)
+    updater_state: dict[str, Any]  # its final SAC updater, rebuilt only when asked (``critic``)
+
+    @cached_property
+    def critic(self) -> SACLoss:
+        """Its final SAC loss module (twin Q-networks and their parameters)."""
+        config = OmegaConf.merge({"world": "agent"}, self.config)
+        updater = make_sac(config, make_training_env(config, self.human.layout))
+        updater.load_state_dict(self.updater_state)
+        return updater.loss
 
     def q(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The critic's value, the minimum over its twin Q-networks (what SAC's actor maximises)."""
@@ -56,7 +65,7 @@ def load_learned_run(run: Path, samples: int = 4096, seed: int = 0) -> LearnedRu
                          f"oracle={cfg.get('oracle')}, model={p['model']!r}); allowed: d1-d4, "
                          "oracle=false, model='expectation'")
     kind = cfg.get("human", {}).get("kind", "default")
-    if kind not in ("default", "unbiased"):
+    if kind not in SYNTHETIC_HUMANS:
         raise ValueError(f"{run} was labelled by human.kind={kind!r}, which has no oracle; allowed: "
                          "'default', 'unbiased'")
     human = make_human(domain, kind, seed=0)
@@ -65,10 +74,5 @@ def load_learned_run(run: Path, samples: int = 4096, seed: int = 0) -> LearnedRu
     storage = restore_replay_buffer(state).storage
     data = storage[: storage.shape[0]].reshape(-1)
     sample = data[torch.randperm(data.shape[0], generator=torch.Generator().manual_seed(seed))[:samples]]
-    bound = p.get("bound", "none")  # runs from before the key had none
-    if bound == "auto":
-        bound = resolved_bound(OmegaConf.create(cfg))
-    config = OmegaConf.merge({"world": "agent"}, OmegaConf.create(cfg))
-    updater = make_sac(config, make_training_env(config, human.layout))
-    updater.load_state_dict(state["updater"])
-    return LearnedRun(cfg, human, reward, data, sample, bound, updater.loss)
+    bound = resolved_bound(OmegaConf.merge({"preferences": {"bound": "none"}}, cfg))  # older runs: none
+    return LearnedRun(cfg, human, reward, data, sample, bound, state["updater"])

@@ -77,8 +77,8 @@ def main() -> None:
     for name, a in r["arrivals"].items():
         print(f"  entering the {name}: mean u_norm {a['u_norm_mean']:+.2f}, mean r_A {a['r_a_mean']:+.2f}")
     for row in r["points"]:
-        cells = "  ".join(f"{h} {c['u_norm']:+6.2f} ({c['oracle_u']:+6.2f}) [{c['critic_q']:+7.1f}]"
-                          for h, c in ((h, row[h]) for h in HEADINGS))
+        cells = "  ".join(f"{h} {row[h]['u_norm']:+6.2f} ({row[h]['oracle_u']:+6.2f}) "
+                          f"[{row[h]['critic_q']:+7.1f}]" for h in HEADINGS)
         print(f"({row['x']}, {row['y']}): u_norm (oracle) [critic Q]  {cells}")
     if args.out:
         args.out.write_text(json.dumps(r, indent=1))
