@@ -4,7 +4,8 @@ Each input is a run folder (its ``eval.json``) or an ``eval.json``-shaped file; 
 is read from it (``eps``, ``eps_oracle`` where ``oracle`` is true, ``eps_unbiased`` for the
 unbiased human, else its ``method``); a folder's ``comparisons.json`` (from ``compare_runs.py``)
 is added to its eval.json. Writes ``<out>/table.md`` and ``<out>/results.json``
-with the grid's own :func:`~eps_torchrl.reproduction.summarise` and ``markdown``.
+with the grid's own :func:`~eps_torchrl.reproduction.summarise` and ``markdown``; with
+``--figures``, also the grid's figures from the folders that still hold their saved episodes.
 
     B=benchmarks/results/bound_task_reward
     python benchmarks/summarise_runs.py $B/per_run/*/ $B/lam0_unbounded/*.json --out $B
@@ -17,7 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from eps_torchrl.reproduction import Run, markdown, summarise
+from eps_torchrl.reproduction import Run, figures, markdown, summarise
 
 
 def grid_method(result: dict[str, Any]) -> str:
@@ -45,8 +46,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("inputs", nargs="+", type=Path)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--figures", action="store_true",
+                    help="also draw behaviours, lambda sweeps and learning curves (seed 0) into --out")
     args = ap.parse_args()
-    runs, results = [], {}
+    runs, results, folders = [], {}, {}
     for path in args.inputs:
         if path.is_dir() and not (path / "eval.json").is_file():
             continue  # a folder of logs or an unfinished run
@@ -56,11 +59,16 @@ def main() -> None:
             raise ValueError(f"two inputs are {run.name}: {path} and an earlier one; allowed: one run each")
         runs.append(run)
         results[run.name] = result
+        if path.is_dir():
+            folders[run.name] = path
     summary = summarise(runs, results)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
     (args.out / "table.md").write_text(markdown(summary))
     print((args.out / "table.md").read_text())
+    if args.figures:
+        for written in figures(runs, args.out, args.out, folders=folders):
+            print(f"wrote {written}")
 
 
 if __name__ == "__main__":

@@ -112,6 +112,10 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     assert "| d1 | eps | 1 | 1 |" in table and "Spearman(lambda, return)" in table
     written = figures(runs, tmp_path, tmp_path / "figures")
     assert {p.name for p in written} == {"behaviours_d1.png", "lambda_sweep_d1.png", "learning_curves_d1.png"}
+    # Runs made outside the grid: the same figures from folders named per run, not under root.
+    elsewhere = figures(runs, tmp_path / "absent", tmp_path / "figures_elsewhere",
+                        folders={r.name: tmp_path / r.name for r in runs})
+    assert [p.name for p in elsewhere] == [p.name for p in written]
 
     # Stopped grid: one run lost its eval.json; only it runs again, from its checkpoint.
     before = {r.name: (tmp_path / r.name / "eval.json").stat().st_mtime_ns for r in runs}

@@ -11,7 +11,7 @@ import json
 import math
 import statistics
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -153,22 +153,31 @@ def markdown(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0) -> list[Path]:
-    """Behaviours per domain, EPS vs SAC learning curves, and lambda sweeps (light to dark green)."""
+def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0,
+            folders: Mapping[str, Path] | None = None) -> list[Path]:
+    """Behaviours per domain, EPS vs SAC learning curves, and lambda sweeps (light to dark green).
+
+    A run's files are read from ``folders[run.name]`` where given (runs made outside the grid),
+    else from ``root / run.name``.
+    """
     out.mkdir(parents=True, exist_ok=True)
     written = []
+
+    def at(r: Run) -> Path:
+        return (folders or {}).get(r.name, root / r.name)
+
     domains = sorted({r.domain for r in runs})
     for domain in domains:
         layout = load_layout(domain)
         mine = [r for r in runs if r.domain == domain and r.seed == seed
-                and (root / r.name / "eval_trajectories.pt").is_file()]
+                and (at(r) / "eval_trajectories.pt").is_file()]
         shown = [r for r in mine if r.lam in (None, 1.0)]  # the EPS variants at lambda 1
         if shown:  # appendix Figures 1-2: one panel per method
             fig, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown), 3.4), squeeze=False)
             for ax, r in zip(axes[0], shown, strict=True):
                 draw_domain(layout, ax)
                 name = "expected_trajectories.pt" if r.method == "expected" else "eval_trajectories.pt"
-                draw_paths(ax, episode_paths(load_trajectories(root / r.name / name))[:20],
+                draw_paths(ax, episode_paths(load_trajectories(at(r) / name))[:20],
                            colour=COLOURS[r.method])
                 ax.set_title(r.method + ("" if r.lam is None else f" λ={r.lam:g}"), fontsize=9)
             fig.tight_layout()
@@ -181,7 +190,7 @@ def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0) -> list[P
             draw_domain(layout, ax)
             cmap = plt.get_cmap("Greens")
             for i, r in enumerate(sweep):
-                paths = episode_paths(load_trajectories(root / r.name / "eval_trajectories.pt"))[:10]
+                paths = episode_paths(load_trajectories(at(r) / "eval_trajectories.pt"))[:10]
                 draw_paths(ax, paths, colour=cmap(0.3 + 0.7 * i / (len(sweep) - 1)), alpha=0.8,
                            label=f"λ={r.lam:g}")
             ax.legend(fontsize=7, loc="lower right")
@@ -190,13 +199,14 @@ def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0) -> list[P
             written.append(out / f"lambda_sweep_{domain}.png")
             fig.savefig(written[-1])
             plt.close(fig)
-        curves = {m: [r for r in runs if r.domain == domain and r.method == m and (m != "eps" or r.lam == 1.0)
-                      and (root / r.name / "learning_curve.json").is_file()] for m in ("sac", "eps")}
-        if all(curves.values()):  # appendix A.1.1 Figure 2
+        curves = {m: [r for r in runs if r.domain == domain and r.method == m and r.lam in (None, 1.0)
+                      and (at(r) / "learning_curve.json").is_file()] for m in ("sac", "eps", "eps_unbiased")}
+        curves = {m: found for m, found in curves.items() if found}
+        if "sac" in curves and len(curves) > 1:  # appendix A.1.1 Figure 2 (its human is unbiased)
             fig, ax = plt.subplots(figsize=(4.5, 3.2))
             for method, found in curves.items():
                 for j, r in enumerate(found):
-                    hist = json.loads((root / r.name / "learning_curve.json").read_text())
+                    hist = json.loads((at(r) / "learning_curve.json").read_text())
                     ax.plot([h["frames"] for h in hist], [h["return_mean"] for h in hist],
                             color=COLOURS[method], alpha=0.7, label=method if j == 0 else None)
             ax.set_xlabel("frames")
