@@ -47,7 +47,8 @@ def main() -> None:
     ap.add_argument("inputs", nargs="+", type=Path)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--figures", action="store_true",
-                    help="also draw behaviours, lambda sweeps and learning curves (seed 0) into --out")
+                    help="also draw behaviours, lambda sweeps and learning curves into --out")
+    ap.add_argument("--figure-seed", type=int, default=0, help="the seed whose paths the figures draw")
     args = ap.parse_args()
     runs, results, folders = [], {}, {}
     for path in args.inputs:
@@ -67,7 +68,7 @@ def main() -> None:
     (args.out / "table.md").write_text(markdown(summary))
     print((args.out / "table.md").read_text())
     if args.figures:
-        for written in figures(runs, args.out, args.out, folders=folders):
+        for written in figures(runs, args.out, args.out, seed=args.figure_seed, folders=folders):
             print(f"wrote {written}")
 
 
