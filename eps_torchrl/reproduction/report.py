@@ -32,6 +32,7 @@ COLUMNS = ("return_mean", "success_rate", "failure_rate", "explicability", "win_
            "wall_seconds")
 COLOURS = {"sac": "tab:blue", "expected": "tab:purple", "drlhp": "tab:orange", "eps": "tab:green",
            "eps_oracle": "darkgreen", "eps_unbiased": "tab:olive", "policy_shaping": "tab:red"}
+CURVE_STYLES = {"sac": "-", "eps": "--", "eps_unbiased": ":"}  # curves that coincide stay visible
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
@@ -208,7 +209,8 @@ def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0,
                 for j, r in enumerate(found):
                     hist = json.loads((at(r) / "learning_curve.json").read_text())
                     ax.plot([h["frames"] for h in hist], [h["return_mean"] for h in hist],
-                            color=COLOURS[method], alpha=0.7, label=method if j == 0 else None)
+                            color=COLOURS[method], linestyle=CURVE_STYLES[method], alpha=0.7,
+                            label=method if j == 0 else None)
             ax.set_xlabel("frames")
             ax.set_ylabel("evaluation return")
             ax.set_title(f"{domain.upper()}: EPS (λ=1) vs SAC")
