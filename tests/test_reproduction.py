@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -67,11 +68,34 @@ def test_lambda_trends_are_reported_for_learned_and_oracle_eps_separately() -> N
     results["sac_d2_seed0"] = {"return_mean": 141.0}
     trends = summarise(runs, results)["lambda_trends"]["d2"]
     assert trends["eps_oracle"] == {"spearman_lam_return": pytest.approx(-1.0),
-                                    "spearman_lam_explicability": pytest.approx(1.0), "runs": 3}
+                                    "spearman_lam_explicability": pytest.approx(1.0),
+                                    "spearman_lam_return_within_seeds": pytest.approx(-1.0),
+                                    "spearman_lam_explicability_within_seeds": pytest.approx(1.0),
+                                    "runs": 3, "seeds_swept": 1}
     assert trends["eps"]["spearman_lam_return"] == pytest.approx(-0.5)
     assert trends["eps"]["spearman_lam_explicability"] == pytest.approx(0.5)
     table = markdown(summarise(runs, results))
-    assert "| d2 | eps_oracle | 3 | -1.00 | 1.00 |" in table and "| d2 | eps | 3 | -0.50 | 0.50 |" in table
+    assert "| d2 | eps_oracle | 3 | -1.00 | 1.00 | 1 | -1.00 | 1.00 |" in table
+    assert "| d2 | eps | 3 | -0.50 | 0.50 | 1 | -0.50 | 0.50 |" in table
+
+
+def test_lambda_trend_within_seeds_is_not_spoilt_by_one_seed_running_higher() -> None:
+    # Each seed's return falls with lambda, but seed 1 runs 5 higher and swept the larger
+    # lambdas: pooled, its runs outrank seed 0's and read as a rise.
+    lams = {0: (0.0, 0.5, 1.0), 1: (1.0, 2.0, 3.0)}
+    runs = [Run("eps", "d1", seed, lam) for seed, found in lams.items() for lam in found]
+    returns = {0: [140.0, 139.0, 138.0], 1: [145.0, 144.0, 143.0]}
+    results = {Run("eps", "d1", seed, lam).name: {"return_mean": returns[seed][i], "explicability": 150.0}
+               for seed, found in lams.items() for i, lam in enumerate(found)}
+    trend = summarise(runs, results)["lambda_trends"]["d1"]["eps"]
+    assert trend["spearman_lam_return"] > 0
+    assert trend["spearman_lam_return_within_seeds"] == pytest.approx(-1.0)
+    assert math.isnan(trend["spearman_lam_explicability_within_seeds"])  # constant: no trend to rank
+    assert trend["seeds_swept"] == 2
+    # A seed with fewer than 3 lambdas is left out of the within-seed mean.
+    del results["eps_d1_lam2_seed1"]
+    trend = summarise(runs, results)["lambda_trends"]["d1"]["eps"]
+    assert trend["seeds_swept"] == 1 and trend["spearman_lam_return_within_seeds"] == pytest.approx(-1.0)
 
 
 def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:

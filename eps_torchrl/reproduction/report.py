@@ -95,6 +95,17 @@ def with_pit_clearance(runs: Sequence[Run], results: dict[str, dict[str, Any]],
     return out
 
 
+def _within_seeds(sweeps: list[list[dict[str, Any]]], key: str) -> float:
+    """Mean over seeds of each seed's own Spearman(lambda, key), NaN where no seed has a trend.
+
+    Runs of one seed share their evaluation noise and initial networks, so a seed that runs
+    higher at every lambda would, pooled with the others, read as a trend where there is none.
+    """
+    found = [spearman([r["lam"] for r in sw], [r[key] for r in sw]) for sw in sweeps]
+    found = [f for f in found if not math.isnan(f)]
+    return statistics.fmean(found) if found else math.nan
+
+
 def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Per (method, domain, lambda): mean and std over seeds of every column; lambda trends per domain."""
     groups: dict[tuple, list[dict]] = defaultdict(list)
@@ -113,14 +124,19 @@ def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[s
     trends: dict[str, dict[str, dict[str, float]]] = {}
     for domain in sorted({run.domain for run in runs}):
         for method in ("eps", "eps_oracle"):  # learned and exact u_H, each over its lambdas
-            found = [results[r.name] | {"lam": r.lam} for r in runs
+            found = [results[r.name] | {"lam": r.lam, "seed": r.seed} for r in runs
                      if r.method == method and r.domain == domain and r.name in results]
             if len({r["lam"] for r in found}) > 1:
                 lam = [r["lam"] for r in found]
+                seeds = sorted({r["seed"] for r in found})
+                sweeps = [[r for r in found if r["seed"] == seed] for seed in seeds]
+                sweeps = [sw for sw in sweeps if len({r["lam"] for r in sw}) >= 3]
                 trends.setdefault(domain, {})[method] = {
                     "spearman_lam_return": spearman(lam, [r["return_mean"] for r in found]),
                     "spearman_lam_explicability": spearman(lam, [r["explicability"] for r in found]),
-                    "runs": len(found)}
+                    "spearman_lam_return_within_seeds": _within_seeds(sweeps, "return_mean"),
+                    "spearman_lam_explicability_within_seeds": _within_seeds(sweeps, "explicability"),
+                    "runs": len(found), "seeds_swept": len(sweeps)}
     return {"rows": rows, "lambda_trends": trends}
 
 
@@ -144,13 +160,17 @@ def markdown(summary: dict[str, Any]) -> str:
               + "; SAC's and the expected policy's are scored by the same human."]
     if summary["lambda_trends"]:
         lines += ["", "Rank correlation of lambda with return (should be <= 0) and explicability "
-                  "(should be >= 0), over all seeds:", "",
-                  "| domain | method | runs | Spearman(lambda, return) | Spearman(lambda, explicability) |",
-                  "|---|---|---|---|---|"]
+                  "(should be >= 0), over every run, and within seeds (the mean of each seed's own "
+                  "sweep, over the seeds with at least 3 lambdas):", "",
+                  "| domain | method | runs | Spearman(lambda, return) | Spearman(lambda, explicability) "
+                  "| seeds swept | within seeds: return | within seeds: explicability |",
+                  "|---|---|---|---|---|---|---|---|"]
         for domain, methods in summary["lambda_trends"].items():
             for method, t in methods.items():
-                r, e = t["spearman_lam_return"], t["spearman_lam_explicability"]
-                lines.append(f"| {domain} | {method} | {t['runs']} | {r:.2f} | {e:.2f} |")
+                pooled, within = (f"{t['spearman_lam_return' + k]:.2f} | "
+                                  f"{t['spearman_lam_explicability' + k]:.2f}" for k in ("", "_within_seeds"))
+                lines.append(f"| {domain} | {method} | {t['runs']} | {pooled} | {t['seeds_swept']} | "
+                             f"{within} |")
     return "\n".join(lines) + "\n"
 
 
