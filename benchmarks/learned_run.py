@@ -67,7 +67,7 @@ def load_learned_run(run: Path, samples: int = 4096, seed: int = 0) -> LearnedRu
     kind = cfg.get("human", {}).get("kind", "default")
     if kind not in SYNTHETIC_HUMANS:
         raise ValueError(f"{run} was labelled by human.kind={kind!r}, which has no oracle; allowed: "
-                         "'default', 'unbiased'")
+                         f"{list(SYNTHETIC_HUMANS)}")
     human = make_human(domain, kind, seed=0)
     reward = SurrogateReward(2, 2, members=p["members"], obs_range=(0.0, float(human.layout.size)))
     reward.load_state_dict(state["hooks"]["0"]["reward"])

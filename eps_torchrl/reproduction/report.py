@@ -98,8 +98,8 @@ def with_pit_clearance(runs: Sequence[Run], results: dict[str, dict[str, Any]],
 def _within_seeds(sweeps: list[list[dict[str, Any]]], key: str) -> float:
     """Mean over seeds of each seed's own Spearman(lambda, key), NaN where no seed has a trend.
 
-    Runs of one seed share their evaluation noise and initial networks, so a seed that runs
-    higher at every lambda would, pooled with the others, read as a trend where there is none.
+    Runs of one seed start from the same random seed, so a seed that runs higher at every
+    lambda would, pooled with the others, read as a trend where there is none.
     """
     found = [spearman([r["lam"] for r in sw], [r[key] for r in sw]) for sw in sweeps]
     found = [f for f in found if not math.isnan(f)]
