@@ -6,16 +6,23 @@
 
 Steps: batched env -> Collector -> replay buffer -> SACLoss updates; deterministic
 evaluation every ``eval.every`` frames; eval.json, paths.png, eval_trajectories.pt and
-checkpoints in ``run_dir``. With ``world=human`` SAC learns in the default human's believed
+checkpoints in ``run_dir``. On the navigation domains eval.json also holds the explicability of
+its episodes under the domain's default human (the measure EPS writes), so runs compare
+without the episodes. With ``world=human`` SAC learns in the default human's believed
 world (her ``T_H`` as the dynamics): the policy she expects. It is evaluated in the real world
 (eval.json) and in hers (``believed_world``, expected_trajectories.pt, expected_paths.png).
 """
 
 from __future__ import annotations
 
+from functools import partial
+
 import hydra
 from omegaconf import DictConfig
 
+from eps_torchrl.envs.domains import Layout
+from eps_torchrl.evaluation.measures import explicability
+from eps_torchrl.humans import make_human
 from eps_torchrl.training.config import register_schema
 from eps_torchrl.training.loop import OffPolicyTrainer
 from eps_torchrl.training.run import (
@@ -56,8 +63,13 @@ def train_sac(cfg: DictConfig) -> dict:
     if setup.checkpoint is not None:
         trainer.resume(setup.checkpoint, must_match=("method", "domain", "seed", "world", "sac", "collect"))
     trainer.train()
-    extra = believed_world_results(trainer, cfg, layout, setup.run_dir) if cfg.world == "human" else None
-    return finish_run(trainer, setup, cfg, extra)
+    extra = believed_world_results(trainer, cfg, layout, setup.run_dir) if cfg.world == "human" else {}
+    measure = None
+    if isinstance(layout, Layout):  # scored by her, as EPS is; driving has its own raters
+        human = make_human(layout)
+        extra["measured_with"] = human.name
+        measure = partial(explicability, human)
+    return finish_run(trainer, setup, cfg, extra, measure)
 
 
 @hydra.main(config_path="../configs", config_name="sac", version_base="1.3")

@@ -13,8 +13,9 @@ from helpers import REPO, load_recipe
 from hydra import compose, initialize_config_dir
 
 from eps_torchrl.envs.domains import load_layout
-from eps_torchrl.evaluation.measures import pit_clearance
+from eps_torchrl.evaluation.measures import explicability, pit_clearance
 from eps_torchrl.evaluation.rollouts import episode_paths
+from eps_torchrl.humans import make_human
 from eps_torchrl.training.run import load_eval_trajectories
 
 sac = load_recipe("sac")
@@ -43,6 +44,9 @@ def test_tiny_run_writes_the_recipe_contract(tmp_path: Path, logger: str) -> Non
     assert episodes.batch_size == torch.Size([8, 50]) and "mask" in episodes.keys()
     pit = load_layout("d1").pit
     assert saved["pit_clearance"] == pytest.approx(pit_clearance(episode_paths(episodes), pit))
+    her = make_human("d1")  # scored as EPS runs are, so the table compares them without episodes
+    assert saved["measured_with"] == her.name
+    assert saved["explicability"] == pytest.approx(explicability(her, episodes)["explicability"])
     assert (run / "paths.png").stat().st_size > 1000
     assert (run / "checkpoints" / "last.pt").is_file()
     curve = json.loads((run / "learning_curve.json").read_text())
