@@ -118,13 +118,17 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     assert set(results) == {r.name for r in runs}
     eps = results["eps_d1_lam1_seed0"]
     assert {"win_rate_vs_sac", "path_distance_to_sac", "path_distance_to_expected"} <= set(eps)
-    # SAC and the expected policy get her score of their episodes, the measure EPS writes.
-    assert "explicability" not in results["sac_d1_seed0"]
-    results = with_reference_explicability(runs, results, tmp_path)
+    # SAC and the expected policy are scored by her as EPS is; eval.json files that predate
+    # that get her score of their saved episodes.
     human = make_human("d1")
     for name in ("sac_d1_seed0", "expected_d1_seed0", "eps_d1_lam1_seed0"):
         episodes = load_trajectories(tmp_path / name / "eval_trajectories.pt")
         assert results[name]["explicability"] == pytest.approx(explicability(human, episodes)["explicability"])
+    older = {n: {k: v for k, v in r.items() if not (n.startswith(("sac", "expected")) and k == "explicability")}
+             for n, r in results.items()}
+    filled = with_reference_explicability(runs, older, tmp_path)
+    for name in ("sac_d1_seed0", "expected_d1_seed0"):
+        assert filled[name]["explicability"] == pytest.approx(results[name]["explicability"])
     # A run whose eval.json predates pit_clearance gets it from its saved episodes.
     older = {n: {k: v for k, v in r.items() if k != "pit_clearance"} for n, r in results.items()}
     filled = with_pit_clearance(runs, older, tmp_path)

@@ -25,6 +25,7 @@ from eps_torchrl.evaluation.measures import explicability, pit_clearance  # noqa
 from eps_torchrl.evaluation.plots import draw_domain, draw_paths  # noqa: E402
 from eps_torchrl.evaluation.rollouts import episode_paths, load_trajectories  # noqa: E402
 from eps_torchrl.humans import make_human  # noqa: E402
+from eps_torchrl.reproduction.claims import claims, claims_markdown, oracle_gaps  # noqa: E402
 from eps_torchrl.reproduction.grid import Run  # noqa: E402
 
 COLUMNS = ("return_mean", "success_rate", "failure_rate", "explicability", "win_rate_vs_sac",
@@ -66,9 +67,10 @@ NAVIGATION = ("d1", "d2", "d3", "d4")
 
 def with_reference_explicability(runs: Sequence[Run], results: dict[str, dict[str, Any]],
                                  root: Path) -> dict[str, dict[str, Any]]:
-    """``results`` with SAC's and the expected policy's explicability filled in: her ``S_H`` of
-    their evaluation episodes under the domain's default human, the measure the EPS, DRLHP
-    and policy-shaping recipes write, so "explicability above SAC's" can be read off the table."""
+    """``results`` with SAC's and the expected policy's explicability filled in where their
+    eval.json predates it (the SAC recipe writes it now): her ``S_H`` of their evaluation
+    episodes under the domain's default human, the measure the EPS, DRLHP and policy-shaping
+    recipes write, so "explicability above SAC's" can be read off the table."""
     out = dict(results)
     for run in runs:
         found = out.get(run.name)
@@ -137,7 +139,8 @@ def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[s
                     "spearman_lam_return_within_seeds": _within_seeds(sweeps, "return_mean"),
                     "spearman_lam_explicability_within_seeds": _within_seeds(sweeps, "explicability"),
                     "runs": len(found), "seeds_swept": len(sweeps)}
-    return {"rows": rows, "lambda_trends": trends}
+    return {"rows": rows, "lambda_trends": trends, "claims": claims(runs, results),
+            "learned_minus_oracle": oracle_gaps(runs, results)}
 
 
 def markdown(summary: dict[str, Any]) -> str:
@@ -171,6 +174,7 @@ def markdown(summary: dict[str, Any]) -> str:
                                   f"{t['spearman_lam_explicability' + k]:.2f}" for k in ("", "_within_seeds"))
                 lines.append(f"| {domain} | {method} | {t['runs']} | {pooled} | {t['seeds_swept']} | "
                              f"{within} |")
+    lines += claims_markdown(summary.get("claims", ()), summary.get("learned_minus_oracle", ()))
     return "\n".join(lines) + "\n"
 
 
