@@ -55,7 +55,9 @@ def main() -> None:
         if path.is_dir() and not (path / "eval.json").is_file():
             continue  # a folder of logs or an unfinished run
         result = load(path)
-        run = Run(grid_method(result), result["domain"], int(result["seed"]), result.get("lam"))
+        method = grid_method(result)
+        lam = result.get("lam") if method.startswith("eps") else None  # DRLHP's lam is a reward scale
+        run = Run(method, result["domain"], int(result["seed"]), lam)
         if run.name in results:
             raise ValueError(f"two inputs are {run.name}: {path} and an earlier one; allowed: one run each")
         runs.append(run)
