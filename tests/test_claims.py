@@ -69,3 +69,9 @@ def test_the_table_says_at_how_many_seeds_each_claim_holds_and_where_not() -> No
     assert "| d1 | explicability above SAC's | 1 | 1 / 2 | 0: 5.00, 1: -5.00 | seed 1 |" in table
     assert "| d4 | takes her sand road | 2 | 1 / 1 | 0: 3.30 | — |" in table
     assert "| d1 | 1 | 1 | -3.00 | +1.00 |" in table
+
+
+def test_no_share_of_a_failed_sac_run_is_judged() -> None:
+    runs = [Run("sac", "d2", 0), Run("eps_unbiased", "d2", 0, 1.0)]
+    results = {runs[0].name: {"return_mean": -10.0}, runs[1].name: {"return_mean": 5.0}}
+    assert claims(runs, results) == []

@@ -49,7 +49,7 @@ def claims(runs: Sequence[Run], results: dict[str, dict[str, Any]],
             continue
         if run.method == "eps_unbiased":
             sac = ref("sac", run, "return_mean")
-            if sac:
+            if sac is not None and sac > 0:  # a share of a failed SAC run's return means nothing
                 share = mine["return_mean"] / sac
                 out.append(_verdict("unbiased EPS keeps >= 95 % of SAC's return", run, share,
                                     share >= UNBIASED_SHARE))
