@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import statistics
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 from eps_torchrl.reproduction.grid import Run
@@ -28,6 +28,12 @@ def _verdict(claim: str, run: Run, value: float, holds: bool) -> Verdict:
             "value": value, "holds": holds}
 
 
+def _ref(results: dict[str, dict[str, Any]], method: str, run: Run, key: str) -> float | None:
+    """``key`` of the ``method`` reference run (SAC, expected policy) of ``run``'s domain and seed."""
+    value = results.get(Run(method, run.domain, run.seed).name, {}).get(key)
+    return None if value is None else float(value)
+
+
 def claims(runs: Sequence[Run], results: dict[str, dict[str, Any]],
            min_path_distance: float = 0.0) -> list[Verdict]:
     """One verdict per (claim, EPS run with its references at the same seed); missing measures skip.
@@ -36,40 +42,34 @@ def claims(runs: Sequence[Run], results: dict[str, dict[str, Any]],
     of the two distances; for D4's road the pit clearance). Paths "differ" when both distances
     exceed ``min_path_distance`` cells.
     """
-    found = {(r.method, r.domain, r.seed, r.lam): results[r.name] for r in runs if r.name in results}
-
-    def ref(method: str, run: Run, key: str) -> float | None:
-        value = found.get((method, run.domain, run.seed, None), {}).get(key)
-        return None if value is None else float(value)
-
     out: list[Verdict] = []
     for run in runs:
-        mine = found.get((run.method, run.domain, run.seed, run.lam))
+        mine = results.get(run.name)
         if mine is None:
             continue
         if run.method == "eps_unbiased":
-            sac = ref("sac", run, "return_mean")
+            sac = _ref(results, "sac", run, "return_mean")
             if sac is not None and sac > 0:  # a share of a failed SAC run's return means nothing
                 share = mine["return_mean"] / sac
                 out.append(_verdict("unbiased EPS keeps >= 95 % of SAC's return", run, share,
                                     share >= UNBIASED_SHARE))
         if run.method == "policy_shaping" and run.domain == "d3":
-            eps = found.get(("eps", run.domain, run.seed, 1.0))
+            eps = results.get(Run("eps", run.domain, run.seed, 1.0).name)
             if eps is not None:
                 gap = mine["success_rate"] - eps["success_rate"]
                 out.append(_verdict("policy shaping's success below EPS's (lambda 1)", run, gap, gap < 0))
-        if run.method != "eps" or not run.lam:
-            continue
-        out += _eps_verdicts(run, mine, lambda method, key, run=run: ref(method, run, key), min_path_distance)
+        if run.method == "eps" and run.lam:
+            out += _eps_verdicts(run, mine, results, min_path_distance)
     return out
 
 
-def _eps_verdicts(run: Run, mine: dict[str, Any], ref: Callable[[str, str], float | None],
+def _eps_verdicts(run: Run, mine: dict[str, Any], results: dict[str, dict[str, Any]],
                   min_path_distance: float) -> list[Verdict]:
     """The verdicts on one learned-EPS run at lambda > 0 against SAC and her expected policy."""
     out = []
     if run.domain in ("d1", "d2"):
-        sac, expected = ref("sac", "explicability"), ref("expected", "return_mean")
+        sac = _ref(results, "sac", run, "explicability")
+        expected = _ref(results, "expected", run, "return_mean")
         if sac is not None and mine.get("explicability") is not None:
             gap = mine["explicability"] - sac
             out.append(_verdict("explicability above SAC's", run, gap, gap > 0))
@@ -81,7 +81,7 @@ def _eps_verdicts(run: Run, mine: dict[str, Any], ref: Callable[[str, str], floa
             nearer = min(distances)
             out.append(_verdict("paths differ from SAC's and the expected policy's", run, nearer,
                                 nearer > min_path_distance))
-    clearance, sac_clearance = mine.get("pit_clearance"), ref("sac", "pit_clearance")
+    clearance, sac_clearance = mine.get("pit_clearance"), _ref(results, "sac", run, "pit_clearance")
     if run.domain == "d3" and clearance is not None and sac_clearance is not None:
         gap = clearance - sac_clearance
         out.append(_verdict("on the ice, further from the pit than SAC", run, gap,
