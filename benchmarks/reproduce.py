@@ -28,6 +28,7 @@ from eps_torchrl.reproduction import (
     run_local,
     run_on_ray,
     summarise,
+    with_curve_return,
     with_pit_clearance,
     with_reference_explicability,
 )
@@ -69,6 +70,7 @@ def main() -> None:
         results = run_on_ray(runs, root, address=args.address, num_cpus=args.num_cpus, progress=progress)
     bar.close()
     results = with_pit_clearance(runs, with_reference_explicability(runs, results, root), root)
+    results = with_curve_return(runs, results, {r.name: root / r.name for r in runs})
     summary = summarise(runs, results)
     summary["grid"] = {"methods": args.methods, "domains": args.domains, "lams": args.lams,
                        "seeds": args.seeds, "frames": args.frames, "eps_overrides": args.eps_overrides,

@@ -18,7 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from eps_torchrl.reproduction import Run, figures, markdown, summarise
+from eps_torchrl.reproduction import Run, figures, markdown, summarise, with_curve_return
 
 
 def grid_method(result: dict[str, Any]) -> str:
@@ -64,6 +64,7 @@ def main() -> None:
         results[run.name] = result
         if path.is_dir():
             folders[run.name] = path
+    results = with_curve_return(runs, results, folders)
     summary = summarise(runs, results)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))

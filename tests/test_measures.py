@@ -9,7 +9,7 @@ import torch
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.envs.layout import Region
-from eps_torchrl.evaluation.measures import comparisons, path_distance, pit_clearance, win_rate
+from eps_torchrl.evaluation.measures import comparisons, curve_return, path_distance, pit_clearance, win_rate
 from eps_torchrl.evaluation.rollouts import MASK, episode_paths, run_episodes
 from eps_torchrl.humans import make_human
 from eps_torchrl.training.run import save_eval_trajectories
@@ -42,6 +42,23 @@ def test_pit_clearance_measures_the_closest_approach_to_the_pit_area() -> None:
     assert pit_clearance([below, inside], pit) == pytest.approx(0.25)
     with pytest.raises(ValueError, match="at least one path"):
         pit_clearance([], pit)
+
+
+def test_curve_return_averages_over_frames_so_a_later_rise_scores_lower() -> None:
+    early = [{"frames": 0, "return_mean": 0.0}, {"frames": 10, "return_mean": 100.0},
+             {"frames": 20, "return_mean": 100.0}]
+    late = [{"frames": 0, "return_mean": 0.0}, {"frames": 10, "return_mean": 0.0},
+            {"frames": 20, "return_mean": 100.0}]
+    assert curve_return(early) == pytest.approx(75.0)  # trapezoids: (50 + 100) / 2
+    assert curve_return(late) == pytest.approx(25.0)
+    # Uneven spacing is weighted by frames: a long flat stretch at 100 dominates.
+    assert curve_return([{"frames": 0, "return_mean": 0.0}, {"frames": 1, "return_mean": 100.0},
+                         {"frames": 101, "return_mean": 100.0}]) == pytest.approx((50 + 10_000) / 101)
+    assert curve_return([{"frames": 5, "return_mean": 42.0}]) == 42.0
+    with pytest.raises(ValueError, match="frames must increase"):
+        curve_return([{"frames": 10, "return_mean": 1.0}, {"frames": 10, "return_mean": 2.0}])
+    with pytest.raises(ValueError, match="empty learning curve"):
+        curve_return([])
 
 
 def test_path_distance_is_zero_to_itself_and_follows_a_shift() -> None:

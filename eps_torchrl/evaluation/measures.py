@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from itertools import pairwise
 from pathlib import Path
 
 import torch
@@ -81,3 +83,22 @@ def comparisons(human: SyntheticHuman, episodes: TensorDictBase, sac_run: str | 
         expected = load_trajectories(run_folder(expected_run) / "expected_trajectories.pt")
         out["path_distance_to_expected"] = path_distance(episode_paths(episodes), episode_paths(expected))
     return out
+
+
+def curve_return(history: Sequence[Mapping[str, float]]) -> float:
+    """Time-averaged evaluation return of a learning curve (trapezoid rule over its frames).
+
+    One number for "learning curve no worse" (appendix A.1.1 Figure 2): a run that reaches the
+    same final return later scores lower, and uneven evaluation spacing is weighted by frames.
+    """
+    if not history:
+        raise ValueError("curve_return needs at least one evaluation point (got an empty learning curve)")
+    frames = [float(p["frames"]) for p in history]
+    returns = [float(p["return_mean"]) for p in history]
+    if any(b <= a for a, b in pairwise(frames)):
+        raise ValueError(f"learning-curve frames must increase, got {frames}")
+    if len(history) == 1:
+        return returns[0]
+    points = list(zip(frames, returns, strict=True))
+    area = sum((f1 - f0) * (r0 + r1) / 2 for (f0, r0), (f1, r1) in pairwise(points))
+    return area / (frames[-1] - frames[0])

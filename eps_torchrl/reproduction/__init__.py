@@ -15,10 +15,11 @@ from eps_torchrl.reproduction.report import (
     markdown,
     spearman,
     summarise,
+    with_curve_return,
     with_pit_clearance,
     with_reference_explicability,
 )
 
 __all__ = ["LAMS", "METHODS", "Run", "execute", "figures", "markdown", "plan", "ready_in_order", "run_local",
-           "run_on_ray", "spearman", "summarise", "with_pit_clearance",
+           "run_on_ray", "spearman", "summarise", "with_curve_return", "with_pit_clearance",
            "with_reference_explicability"]

@@ -18,7 +18,9 @@ from eps_torchrl.reproduction.grid import Run
 # Pit clearance (cells) that tells D3/D4's two roads apart: SAC's ice road keeps 0.5-0.9 cells
 # from the pit, her sand road (column 1, then row 1) 3.3-3.5 in every run made so far.
 SAND_ROAD_CLEARANCE = 2.0
-UNBIASED_SHARE = 0.95  # the issue: with an unbiased human EPS keeps >= 95 % of SAC's return
+# The issue: with an unbiased human EPS keeps >= 95 % of SAC's return; its learning curve (judged
+# by its time-averaged return, ``curve_return``) is "no worse", which we read with the same tolerance.
+UNBIASED_SHARE = 0.95
 
 Verdict = dict[str, Any]
 
@@ -38,8 +40,9 @@ def claims(runs: Sequence[Run], results: dict[str, dict[str, Any]],
            min_path_distance: float = 0.0) -> list[Verdict]:
     """One verdict per (claim, EPS run with its references at the same seed); missing measures skip.
 
-    ``value`` is the margin the verdict rests on (EPS minus reference; for the paths the nearer
-    of the two distances; for D4's road the pit clearance). Paths "differ" when both distances
+    ``value`` is the margin the verdict rests on (EPS minus reference; for the unbiased human
+    its share of SAC's; for the paths the nearer of the two distances; for D4's road the pit
+    clearance). Paths "differ" when both distances
     exceed ``min_path_distance`` cells.
     """
     out: list[Verdict] = []
@@ -52,6 +55,11 @@ def claims(runs: Sequence[Run], results: dict[str, dict[str, Any]],
             if sac is not None and sac > 0:  # a share of a failed SAC run's return means nothing
                 share = mine["return_mean"] / sac
                 out.append(_verdict("unbiased EPS keeps >= 95 % of SAC's return", run, share,
+                                    share >= UNBIASED_SHARE))
+            sac_curve, curve = _ref(results, "sac", run, "curve_return"), mine.get("curve_return")
+            if sac_curve is not None and sac_curve > 0 and curve is not None:
+                share = curve / sac_curve
+                out.append(_verdict("unbiased EPS's learning curve keeps >= 95 % of SAC's", run, share,
                                     share >= UNBIASED_SHARE))
         if run.method == "policy_shaping" and run.domain == "d3":
             eps = results.get(Run("eps", run.domain, run.seed, 1.0).name)
@@ -119,7 +127,8 @@ def claims_markdown(verdicts: Sequence[Verdict], gaps: Sequence[dict[str, Any]] 
         for v in verdicts:
             grouped[(v["domain"], v["claim"], v["lam"] if v["lam"] is not None else -math.inf)].append(v)
         lines += ["", "Claims per seed (each EPS run against SAC and the expected policy at its own seed; "
-                  "value: the margin, the nearer path distance, or D4's pit clearance):", "",
+                  "value: the margin, the share of SAC's, the nearer path distance, or D4's pit clearance):",
+                  "",
                   "| domain | claim | lambda | holds at | value per seed | not at |", "|---" * 6 + "|"]
         for (domain, claim, _), found in sorted(grouped.items()):
             found = sorted(found, key=lambda v: v["seed"])

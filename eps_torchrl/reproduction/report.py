@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from eps_torchrl.envs.domains import load_layout  # noqa: E402
-from eps_torchrl.evaluation.measures import explicability, pit_clearance  # noqa: E402
+from eps_torchrl.evaluation.measures import curve_return, explicability, pit_clearance  # noqa: E402
 from eps_torchrl.evaluation.plots import draw_domain, draw_paths  # noqa: E402
 from eps_torchrl.evaluation.rollouts import episode_paths, load_trajectories  # noqa: E402
 from eps_torchrl.humans import make_human  # noqa: E402
@@ -94,6 +94,20 @@ def with_pit_clearance(runs: Sequence[Run], results: dict[str, dict[str, Any]],
             if pit is not None:
                 paths = episode_paths(load_trajectories(root / run.name / "eval_trajectories.pt"))
                 out[run.name] = found | {"pit_clearance": pit_clearance(paths, pit)}
+    return out
+
+
+def with_curve_return(runs: Sequence[Run], results: dict[str, dict[str, Any]],
+                      folders: Mapping[str, Path]) -> dict[str, dict[str, Any]]:
+    """``results`` with ``curve_return`` (the time-averaged return of the run's learning curve)
+    for each run whose folder in ``folders`` holds a ``learning_curve.json``: the measure of
+    "the unbiased human's learning curve is no worse than SAC's"."""
+    out = dict(results)
+    for run in runs:
+        found, folder = out.get(run.name), folders.get(run.name)
+        curve = None if folder is None else Path(folder) / "learning_curve.json"
+        if found is not None and curve is not None and curve.is_file():
+            out[run.name] = found | {"curve_return": curve_return(json.loads(curve.read_text()))}
     return out
 
 
