@@ -32,7 +32,10 @@ def _results() -> tuple[list[Run], dict[str, dict]]:
         Run("eps", "d3", 0, 2.0): {"return_mean": -20.0, "explicability": 150.0, "pit_clearance": 3.4,
                                    "success_rate": 0.0},
         Run("policy_shaping", "d3", 0): {"return_mean": -30.0, "success_rate": 0.0},
-        Run("eps", "d4", 0, 1.0): {"return_mean": 140.0, "explicability": 140.0, "pit_clearance": 0.8},
+        Run("policy_shaping", "d1", 0): {"return_mean": 140.0, "success_rate": 1.0},  # EPS's has none
+        Run("eps", "d4", 0, 1.0): {"return_mean": 140.0, "explicability": 140.0, "pit_clearance": 0.8,
+                                   "success_rate": 1.0},
+        Run("policy_shaping", "d4", 0): {"return_mean": 140.0, "success_rate": 1.0},
         Run("eps", "d4", 0, 2.0): {"return_mean": 136.0, "explicability": 165.0, "pit_clearance": 3.3},
     }
     return list(found), {r.name: v for r, v in found.items()}
@@ -58,6 +61,8 @@ def test_each_claim_is_judged_against_the_references_of_its_own_seed() -> None:
     assert got.pop(("on the ice, further from the pit than SAC", "d3", 1.0, 0)) == (pytest.approx(0.1), True)
     assert got.pop(("on the ice, further from the pit than SAC", "d3", 2.0, 0))[1] is False
     assert got.pop(("policy shaping's success below EPS's (lambda 1)", "d3", None, 0)) == (-1.0, True)
+    # Outside D3 too (the table shows it everywhere); level success is not "below".
+    assert got.pop(("policy shaping's success below EPS's (lambda 1)", "d4", None, 0)) == (0.0, False)
     assert got.pop(("takes her sand road", "d4", 1.0, 0)) == (0.8, False)
     assert got.pop(("takes her sand road", "d4", 2.0, 0)) == (3.3, True)
     assert not got  # lambda 0 is SAC's own objective: no verdicts on it

@@ -61,9 +61,9 @@ def claims(runs: Sequence[Run], results: dict[str, dict[str, Any]],
                 share = curve / sac_curve
                 out.append(_verdict("unbiased EPS's learning curve keeps >= 95 % of SAC's", run, share,
                                     share >= UNBIASED_SHARE))
-        if run.method == "policy_shaping" and run.domain == "d3":
-            eps = results.get(Run("eps", run.domain, run.seed, 1.0).name)
-            if eps is not None:
+        if run.method == "policy_shaping":  # the issue's claim is D3's; the table shows every domain
+            eps = results.get(Run("eps", run.domain, run.seed, 1.0).name, {})
+            if eps.get("success_rate") is not None:
                 gap = mine["success_rate"] - eps["success_rate"]
                 out.append(_verdict("policy shaping's success below EPS's (lambda 1)", run, gap, gap < 0))
         if run.method == "eps" and run.lam:
