@@ -43,8 +43,14 @@ def _results() -> tuple[list[Run], dict[str, dict]]:
 
 def test_each_claim_is_judged_against_the_references_of_its_own_seed() -> None:
     runs, results = _results()
+    verdicts = claims(runs, results)
+    oracle = {(v["claim"], v["seed"]): (v["value"], v["holds"])
+              for v in verdicts if v["method"] == "eps_oracle"}
+    # The oracle is judged by the same claims, so a learned run's miss can be told from the claim's.
+    assert oracle == {("explicability above SAC's", 0): (pytest.approx(4.0), True),
+                      ("return above the expected policy's", 0): (pytest.approx(13.0), True)}
     got = {(v["claim"], v["domain"], v["lam"], v["seed"]): (v["value"], v["holds"])
-           for v in claims(runs, results)}
+           for v in verdicts if v["method"] != "eps_oracle"}
     assert got.pop(("explicability above SAC's", "d1", 1.0, 0)) == (pytest.approx(5.0), True)
     assert got.pop(("explicability above SAC's", "d1", 1.0, 1)) == (pytest.approx(-5.0), False)
     # Seed 1's expected policy returns 135, above EPS's 130: the claim fails there only.
@@ -78,8 +84,9 @@ def test_learned_minus_oracle_uses_the_seeds_with_both() -> None:
 def test_the_table_says_at_how_many_seeds_each_claim_holds_and_where_not() -> None:
     runs, results = _results()
     table = markdown(summarise(runs, results))
-    assert "| d1 | explicability above SAC's | 1 | 1 / 2 | 0: 5.00, 1: -5.00 | seed 1 |" in table
-    assert "| d4 | takes her sand road | 2 | 1 / 1 | 0: 3.30 | — |" in table
+    assert "| d1 | explicability above SAC's | eps | 1 | 1 / 2 | 0: 5.00, 1: -5.00 | seed 1 |" in table
+    assert "| d1 | explicability above SAC's | eps_oracle | 1 | 1 / 1 | 0: 4.00 | — |" in table
+    assert "| d4 | takes her sand road | eps | 2 | 1 / 1 | 0: 3.30 | — |" in table
     assert "| d1 | 1 | 1 | -3.00 | +1.00 |" in table
 
 

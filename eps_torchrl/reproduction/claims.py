@@ -26,7 +26,7 @@ Verdict = dict[str, Any]
 
 
 def _verdict(claim: str, run: Run, value: float, holds: bool) -> Verdict:
-    return {"claim": claim, "domain": run.domain, "lam": run.lam, "seed": run.seed,
+    return {"claim": claim, "method": run.method, "domain": run.domain, "lam": run.lam, "seed": run.seed,
             "value": value, "holds": holds}
 
 
@@ -66,14 +66,14 @@ def claims(runs: Sequence[Run], results: dict[str, dict[str, Any]],
             if eps.get("success_rate") is not None:
                 gap = mine["success_rate"] - eps["success_rate"]
                 out.append(_verdict("policy shaping's success below EPS's (lambda 1)", run, gap, gap < 0))
-        if run.method == "eps" and run.lam:
+        if run.method in ("eps", "eps_oracle") and run.lam:  # the oracle says if a miss is learning's
             out += _eps_verdicts(run, mine, results, min_path_distance)
     return out
 
 
 def _eps_verdicts(run: Run, mine: dict[str, Any], results: dict[str, dict[str, Any]],
                   min_path_distance: float) -> list[Verdict]:
-    """The verdicts on one learned-EPS run at lambda > 0 against SAC and her expected policy."""
+    """The verdicts on one EPS run (learned or oracle) at lambda > 0 against SAC and her expected policy."""
     out = []
     if run.domain in ("d1", "d2"):
         sac = _ref(results, "sac", run, "explicability")
@@ -125,18 +125,21 @@ def claims_markdown(verdicts: Sequence[Verdict], gaps: Sequence[dict[str, Any]] 
     if verdicts:
         grouped: dict[tuple, list[Verdict]] = defaultdict(list)
         for v in verdicts:
-            grouped[(v["domain"], v["claim"], v["lam"] if v["lam"] is not None else -math.inf)].append(v)
-        lines += ["", "Claims per seed (each EPS run against SAC and the expected policy at its own seed; "
+            lam = v["lam"] if v["lam"] is not None else -math.inf
+            grouped[(v["domain"], v["claim"], v.get("method", ""), lam)].append(v)
+        lines += ["", "Claims per seed (each EPS run, learned or oracle, against SAC and the expected policy "
+                  "at its own seed; "
                   "value: the margin, the share of SAC's, the nearer path distance, or D4's pit clearance):",
                   "",
-                  "| domain | claim | lambda | holds at | value per seed | not at |", "|---" * 6 + "|"]
-        for (domain, claim, _), found in sorted(grouped.items()):
+                  "| domain | claim | method | lambda | holds at | value per seed | not at |", "|---" * 7 + "|"]
+        for (domain, claim, method, _), found in sorted(grouped.items()):
             found = sorted(found, key=lambda v: v["seed"])
             lam = "" if found[0]["lam"] is None else f"{found[0]['lam']:g}"
             held = sum(v["holds"] for v in found)
             values = ", ".join(f"{v['seed']}: {v['value']:.2f}" for v in found)
             missed = ", ".join(f"seed {v['seed']}" for v in found if not v["holds"]) or "—"
-            lines.append(f"| {domain} | {claim} | {lam} | {held} / {len(found)} | {values} | {missed} |")
+            lines.append(f"| {domain} | {claim} | {method} | {lam} | {held} / {len(found)} | {values} "
+                         f"| {missed} |")
     if gaps:
         lines += ["", "Learned minus oracle EPS, mean over the seeds with both:", "",
                   "| domain | lambda | seeds | return | explicability |", "|---|---|---|---|---|"]
