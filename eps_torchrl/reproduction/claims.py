@@ -42,8 +42,7 @@ def claims(runs: Sequence[Run], results: dict[str, dict[str, Any]],
 
     ``value`` is the margin the verdict rests on (EPS minus reference; for the unbiased human
     its share of SAC's; for the paths the nearer of the two distances; for D4's road the pit
-    clearance). Paths "differ" when both distances
-    exceed ``min_path_distance`` cells.
+    clearance). Paths "differ" when both distances exceed ``min_path_distance`` cells.
     """
     out: list[Verdict] = []
     for run in runs:
