@@ -99,6 +99,5 @@ def curve_return(history: Sequence[Mapping[str, float]]) -> float:
         raise ValueError(f"learning-curve frames must increase, got {frames}")
     if len(history) == 1:
         return returns[0]
-    points = list(zip(frames, returns, strict=True))
-    area = sum((f1 - f0) * (r0 + r1) / 2 for (f0, r0), (f1, r1) in pairwise(points))
-    return area / (frames[-1] - frames[0])
+    y, x = (torch.tensor(v, dtype=torch.float64) for v in (returns, frames))
+    return torch.trapezoid(y, x).item() / (frames[-1] - frames[0])

@@ -50,16 +50,11 @@ def claims(runs: Sequence[Run], results: dict[str, dict[str, Any]],
         if mine is None:
             continue
         if run.method == "eps_unbiased":
-            sac = _ref(results, "sac", run, "return_mean")
-            if sac is not None and sac > 0:  # a share of a failed SAC run's return means nothing
-                share = mine["return_mean"] / sac
-                out.append(_verdict("unbiased EPS keeps >= 95 % of SAC's return", run, share,
-                                    share >= UNBIASED_SHARE))
-            sac_curve, curve = _ref(results, "sac", run, "curve_return"), mine.get("curve_return")
-            if sac_curve is not None and sac_curve > 0 and curve is not None:
-                share = curve / sac_curve
-                out.append(_verdict("unbiased EPS's learning curve keeps >= 95 % of SAC's", run, share,
-                                    share >= UNBIASED_SHARE))
+            for key, claim in (("return_mean", "unbiased EPS keeps >= 95 % of SAC's return"),
+                               ("curve_return", "unbiased EPS's learning curve keeps >= 95 % of SAC's")):
+                sac, value = _ref(results, "sac", run, key), mine.get(key)
+                if sac is not None and sac > 0 and value is not None:  # no share of a failed SAC run
+                    out.append(_verdict(claim, run, value / sac, value / sac >= UNBIASED_SHARE))
         if run.method == "policy_shaping":  # the issue's claim is D3's; the table shows every domain
             eps = results.get(Run("eps", run.domain, run.seed, 1.0).name, {})
             if eps.get("success_rate") is not None:
@@ -125,7 +120,7 @@ def claims_markdown(verdicts: Sequence[Verdict], gaps: Sequence[dict[str, Any]] 
         grouped: dict[tuple, list[Verdict]] = defaultdict(list)
         for v in verdicts:
             lam = v["lam"] if v["lam"] is not None else -math.inf
-            grouped[(v["domain"], v["claim"], v.get("method", ""), lam)].append(v)
+            grouped[(v["domain"], v["claim"], v["method"], lam)].append(v)
         lines += ["", "Claims per seed (each EPS run, learned or oracle, against SAC and the expected policy "
                   "at its own seed; "
                   "value: the margin, the share of SAC's, the nearer path distance, or D4's pit clearance):",
