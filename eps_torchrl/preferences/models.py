@@ -11,6 +11,7 @@ import math
 
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDictBase
 
 
 def bradley_terry_logits(reward: torch.Tensor) -> torch.Tensor:
@@ -55,3 +56,14 @@ def preference_accuracy(logits: torch.Tensor, labels: torch.Tensor) -> float:
         return float("nan")
     predicted = logits.reshape(labels.shape[0], -1).mean(1) > 0  # ensemble mean
     return (predicted[strict] == (labels[strict] > 0.5)).float().mean().item()
+
+
+def preference_accuracy_ceiling(answers: TensorDictBase) -> float:
+    """The accuracy her own scores reach on her answers (``label``, ``score`` ``[N, 2]``).
+
+    A model that knew her scores exactly would predict the higher-scored segment; it still
+    misses where she sampled the other one, so this is the most any model can reach on these
+    pairs. A low held-out accuracy beside a low ceiling says the pairs are hard to tell apart.
+    """
+    scores = answers["score"]
+    return preference_accuracy(scores[:, 0] - scores[:, 1], answers["label"])

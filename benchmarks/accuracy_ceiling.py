@@ -1,0 +1,102 @@
+"""Held-out preference accuracy of finished EPS runs beside its ceiling, on each run's buffer.
+
+A run's held-out accuracy depends on the pairs as much as on its ``u^_H``: pairs of near-equal
+segments are coin flips for her too. For every listed run (same domain and human), this
+rebuilds ``u^_H`` and ``T^_A`` from its checkpoint and scores them on 1,000 fresh pairs from
+*every* listed run's replay buffer, each answered once by a fresh copy of her; beside each
+buffer it gives the ceiling (the accuracy of her own scores on those answers). A model that is
+poor scores low on every buffer; hard pairs score low for every model and lower the ceiling.
+On the navigation domains it splits each accuracy by whether a segment of the pair falls into
+the pit (the terminal step ``u^_H`` must learn from the few pairs that show it).
+
+    python benchmarks/accuracy_ceiling.py runs/bound_nt/unbiased_d1_lam1.0_seed{0,1,2}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+
+from eps_torchrl.humans import make_human
+from eps_torchrl.preferences import sample_pairs, segment_buffer
+from eps_torchrl.preferences.models import preference_accuracy, preference_accuracy_ceiling
+from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
+from eps_torchrl.training.config import validate
+from eps_torchrl.training.preference_setup import build_preference_parts, labeler_settings, measuring_kind
+from eps_torchrl.training.trained import checkpoint_of
+
+
+def load_run(run: Path) -> tuple[Any, Any, dict[str, Any]]:
+    """The run's config, its preference hook with the saved ``u^_H`` / ``T^_A``, and its checkpoint."""
+    state = load_checkpoint(checkpoint_of(run))
+    cfg = OmegaConf.create(state["config"])
+    if cfg.oracle or cfg.preferences.model != "expectation":
+        raise SystemExit(f"{run}: not a learned-EPS run (oracle={cfg.oracle}, "
+                         f"model={cfg.preferences.model!r}); only those have u^_H and T^_A to score")
+    parts = build_preference_parts(cfg, validate(cfg), task_weight=1.0)
+    parts.hook.load_state_dict(state["hooks"]["0"])
+    return cfg, parts.hook, state
+
+
+def pit_pairs(pairs: Any) -> torch.Tensor | None:
+    """Which pairs have a segment that falls into a pit (navigation buffers), else ``None``."""
+    if ("next", "pit") not in pairs.keys(include_nested=True):
+        return None
+    return pairs["next", "pit"].reshape(pairs.shape[0], -1).any(-1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path, help="learned-EPS run folders (or checkpoints)")
+    ap.add_argument("--pairs", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0, help="seeds the pairs and her answers")
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/accuracy_ceiling.json"))
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    paths = [checkpoint_of(run).resolve() for run in args.runs]
+    if len(set(paths)) != len(paths):
+        raise SystemExit(f"runs {[str(r) for r in args.runs]} name one checkpoint twice; give each run once")
+    loaded = {str(run): load_run(run) for run in args.runs}
+    kinds = {(cfg.domain.name, cfg.human.kind) for cfg, _, _ in loaded.values()}
+    if len(kinds) != 1:
+        raise SystemExit(f"runs mix domains or humans {sorted(kinds)}; give runs of one domain and human")
+    buffers, rows = {}, []
+    for name, (cfg, _, state) in loaded.items():
+        torch.manual_seed(args.seed)
+        pairs = sample_pairs(segment_buffer(restore_replay_buffer(state), cfg.preferences.segment_length),
+                             args.pairs)
+        her = make_human(validate(cfg), measuring_kind(cfg), seed=args.seed + 10_000, **labeler_settings(cfg))
+        answers = her.label(pairs)
+        keep = ~answers["skipped"]
+        buffers[name] = (pairs[keep], answers[keep])
+    for model_run, (_, hook, _) in loaded.items():
+        for pairs_run, (pairs, answers) in buffers.items():
+            with torch.no_grad():
+                logits = hook.logits(pairs).mean(-1)  # the ensemble mean, as preference_accuracy takes it
+            row = {"model": model_run, "pairs_from": pairs_run,
+                   "accuracy": round(preference_accuracy(logits, answers["label"]), 4),
+                   "ceiling": round(preference_accuracy_ceiling(answers), 4)}
+            pit = pit_pairs(pairs)
+            if pit is not None:
+                row |= {"pit_pairs": int(pit.sum()),
+                        "accuracy_pit_pairs": round(preference_accuracy(logits[pit], answers["label"][pit]), 4),
+                        "accuracy_other_pairs": round(preference_accuracy(logits[~pit], answers["label"][~pit]),
+                                                      4)}
+            rows.append(row)
+            print(f"u^_H of {model_run} on pairs of {pairs_run}: accuracy {row['accuracy']:.1%}, "
+                  f"ceiling {row['ceiling']:.1%}"
+                  + ("" if pit is None else f"; the {row['pit_pairs']} pairs with a pit step: "
+                     f"{row['accuracy_pit_pairs']:.1%}, the others {row['accuracy_other_pairs']:.1%}"))
+    domain, human = kinds.pop()
+    result = {"domain": domain, "human": human, "pairs": args.pairs, "seed": args.seed, "rows": rows}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
