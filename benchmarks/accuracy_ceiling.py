@@ -7,7 +7,8 @@ rebuilds ``u^_H`` and ``T^_A`` from its checkpoint and scores them on 1,000 fres
 buffer it gives the ceiling (the accuracy of her own scores on those answers). A model that is
 poor scores low on every buffer; hard pairs score low for every model and lower the ceiling.
 On the navigation domains it splits each accuracy by whether a segment of the pair falls into
-the pit (the terminal step ``u^_H`` must learn from the few pairs that show it).
+the pit (the terminal step ``u^_H`` must learn from the few pairs that show it), and gives the
+model's mean step score at the pit steps and elsewhere beside hers.
 
     python benchmarks/accuracy_ceiling.py runs/bound_nt/unbiased_d1_lam1.0_seed{0,1,2}
 """
@@ -50,6 +51,23 @@ def pit_pairs(pairs: Any) -> torch.Tensor | None:
     return pairs["next", "pit"].reshape(pairs.shape[0], -1).any(-1)
 
 
+def step_scores_at_the_pit(hook: Any, her: Any, pairs: Any) -> dict[str, float]:
+    """Mean step score at the steps that fall into the pit and at the others: the model's
+    (``u^_H + log T^_A``, its ensemble mean) beside hers. Her answers between a pit segment and
+    another are all but certain, so they teach the pit only as "bad enough"; this says how bad."""
+    with torch.no_grad():
+        u_mean, _ = hook.reward.predict(pairs["observation"], pairs["action"])
+        model = u_mean.mean(-1) + hook.dynamics.log_prob(pairs).mean(-1)
+    hers = her.step_scores(pairs)
+    at_pit = pairs["next", "pit"].reshape(hers.shape)
+    if not at_pit.any():
+        return {}
+    return {"model_step_score_pit": round(model[at_pit].mean().item(), 2),
+            "model_step_score_other": round(model[~at_pit].mean().item(), 2),
+            "her_step_score_pit": round(hers[at_pit].mean().item(), 2),
+            "her_step_score_other": round(hers[~at_pit].mean().item(), 2)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", type=Path, help="learned-EPS run folders (or checkpoints)")
@@ -73,9 +91,9 @@ def main() -> None:
         her = make_human(validate(cfg), measuring_kind(cfg), seed=args.seed + 10_000, **labeler_settings(cfg))
         answers = her.label(pairs)
         keep = ~answers["skipped"]
-        buffers[name] = (pairs[keep], answers[keep])
+        buffers[name] = (pairs[keep], answers[keep], her)
     for model_run, (_, hook, _) in loaded.items():
-        for pairs_run, (pairs, answers) in buffers.items():
+        for pairs_run, (pairs, answers, her) in buffers.items():
             with torch.no_grad():
                 logits = hook.logits(pairs).mean(-1)  # the ensemble mean, as preference_accuracy takes it
             row = {"model": model_run, "pairs_from": pairs_run,
@@ -86,12 +104,17 @@ def main() -> None:
                 row |= {"pit_pairs": int(pit.sum()),
                         "accuracy_pit_pairs": round(preference_accuracy(logits[pit], answers["label"][pit]), 4),
                         "accuracy_other_pairs": round(preference_accuracy(logits[~pit], answers["label"][~pit]),
-                                                      4)}
+                                                      4),
+                        **step_scores_at_the_pit(hook, her, pairs)}
             rows.append(row)
             print(f"u^_H of {model_run} on pairs of {pairs_run}: accuracy {row['accuracy']:.1%}, "
                   f"ceiling {row['ceiling']:.1%}"
                   + ("" if pit is None else f"; the {row['pit_pairs']} pairs with a pit step: "
-                     f"{row['accuracy_pit_pairs']:.1%}, the others {row['accuracy_other_pairs']:.1%}"))
+                     f"{row['accuracy_pit_pairs']:.1%}, the others {row['accuracy_other_pairs']:.1%}")
+                  + ("" if "her_step_score_pit" not in row else
+                     f"; step score at the pit {row['model_step_score_pit']:+.1f} (hers "
+                     f"{row['her_step_score_pit']:+.1f}), elsewhere {row['model_step_score_other']:+.1f} "
+                     f"(hers {row['her_step_score_other']:+.1f})"))
     domain, human = kinds.pop()
     result = {"domain": domain, "human": human, "pairs": args.pairs, "seed": args.seed, "rows": rows}
     args.out.parent.mkdir(parents=True, exist_ok=True)
