@@ -21,27 +21,13 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import OmegaConf
 
 from eps_torchrl.humans import make_human
 from eps_torchrl.preferences import sample_pairs, segment_buffer
 from eps_torchrl.preferences.models import preference_accuracy, preference_accuracy_ceiling
-from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
-from eps_torchrl.training.config import validate
-from eps_torchrl.training.preference_setup import build_preference_parts, labeler_settings, measuring_kind
-from eps_torchrl.training.trained import checkpoint_of
-
-
-def load_run(run: Path) -> tuple[Any, Any, dict[str, Any]]:
-    """The run's config, its preference hook with the saved ``u^_H`` / ``T^_A``, and its checkpoint."""
-    state = load_checkpoint(checkpoint_of(run))
-    cfg = OmegaConf.create(state["config"])
-    if cfg.oracle or cfg.preferences.model != "expectation":
-        raise SystemExit(f"{run}: not a learned-EPS run (oracle={cfg.oracle}, "
-                         f"model={cfg.preferences.model!r}); only those have u^_H and T^_A to score")
-    parts = build_preference_parts(cfg, validate(cfg), task_weight=1.0)
-    parts.hook.load_state_dict(state["hooks"]["0"])
-    return cfg, parts.hook, state
+from eps_torchrl.training.checkpoint import restore_replay_buffer
+from eps_torchrl.training.preference_setup import labeler_settings, measuring_kind
+from eps_torchrl.training.trained import checkpoint_of, load_trained_preferences
 
 
 def pit_pairs(pairs: Any) -> torch.Tensor | None:
@@ -60,8 +46,6 @@ def step_scores_at_the_pit(hook: Any, her: Any, pairs: Any) -> dict[str, float]:
         model = u_mean.mean(-1) + hook.dynamics.log_prob(pairs).mean(-1)
     hers = her.step_scores(pairs)
     at_pit = pairs["next", "pit"].reshape(hers.shape)
-    if not at_pit.any():
-        return {}
     return {"model_step_score_pit": round(model[at_pit].mean().item(), 2),
             "model_step_score_other": round(model[~at_pit].mean().item(), 2),
             "her_step_score_pit": round(hers[at_pit].mean().item(), 2),
@@ -79,20 +63,25 @@ def main() -> None:
     paths = [checkpoint_of(run).resolve() for run in args.runs]
     if len(set(paths)) != len(paths):
         raise SystemExit(f"runs {[str(r) for r in args.runs]} name one checkpoint twice; give each run once")
-    loaded = {str(run): load_run(run) for run in args.runs}
-    kinds = {(cfg.domain.name, cfg.human.kind) for cfg, _, _ in loaded.values()}
+    loaded = {str(run): load_trained_preferences(run) for run in args.runs}
+    drlhp = [name for name, run in loaded.items() if run.hook.dynamics is None]
+    if drlhp:
+        raise SystemExit(f"{drlhp}: Bradley-Terry (DRLHP) runs have no T^_A; give learned-EPS runs")
+    kinds = {(run.config.domain.name, run.config.human.kind) for run in loaded.values()}
     if len(kinds) != 1:
         raise SystemExit(f"runs mix domains or humans {sorted(kinds)}; give runs of one domain and human")
     buffers, rows = {}, []
-    for name, (cfg, _, state) in loaded.items():
+    for name, run in loaded.items():
+        cfg = run.config
         torch.manual_seed(args.seed)
-        pairs = sample_pairs(segment_buffer(restore_replay_buffer(state), cfg.preferences.segment_length),
+        pairs = sample_pairs(segment_buffer(restore_replay_buffer(run.state), cfg.preferences.segment_length),
                              args.pairs)
-        her = make_human(validate(cfg), measuring_kind(cfg), seed=args.seed + 10_000, **labeler_settings(cfg))
+        her = make_human(run.layout, measuring_kind(cfg), seed=args.seed + 10_000, **labeler_settings(cfg))
         answers = her.label(pairs)
         keep = ~answers["skipped"]
         buffers[name] = (pairs[keep], answers[keep], her)
-    for model_run, (_, hook, _) in loaded.items():
+    for model_run, trained in loaded.items():
+        hook = trained.hook
         for pairs_run, (pairs, answers, her) in buffers.items():
             with torch.no_grad():
                 logits = hook.logits(pairs).mean(-1)  # the ensemble mean, as preference_accuracy takes it
@@ -100,7 +89,7 @@ def main() -> None:
                    "accuracy": round(preference_accuracy(logits, answers["label"]), 4),
                    "ceiling": round(preference_accuracy_ceiling(answers), 4)}
             pit = pit_pairs(pairs)
-            if pit is not None:
+            if pit is not None and pit.any():
                 row |= {"pit_pairs": int(pit.sum()),
                         "accuracy_pit_pairs": round(preference_accuracy(logits[pit], answers["label"][pit]), 4),
                         "accuracy_other_pairs": round(preference_accuracy(logits[~pit], answers["label"][~pit]),
@@ -109,7 +98,7 @@ def main() -> None:
             rows.append(row)
             print(f"u^_H of {model_run} on pairs of {pairs_run}: accuracy {row['accuracy']:.1%}, "
                   f"ceiling {row['ceiling']:.1%}"
-                  + ("" if pit is None else f"; the {row['pit_pairs']} pairs with a pit step: "
+                  + ("" if "pit_pairs" not in row else f"; the {row['pit_pairs']} pairs with a pit step: "
                      f"{row['accuracy_pit_pairs']:.1%}, the others {row['accuracy_other_pairs']:.1%}")
                   + ("" if "her_step_score_pit" not in row else
                      f"; step score at the pit {row['model_step_score_pit']:+.1f} (hers "

@@ -11,8 +11,10 @@ from helpers import REPO, load_recipe, shaped_sample
 from hydra import compose, initialize_config_dir
 
 from eps_torchrl.preferences import PreferenceDataset
+from eps_torchrl.training.checkpoint import CheckpointError
 from eps_torchrl.training.config import resolved_bound, validate
 from eps_torchrl.training.preference_setup import build_preference_parts
+from eps_torchrl.training.trained import load_trained_preferences
 
 eps = load_recipe("eps_sac")
 TINY = ["frames=600", "collect.frames_per_batch=100", "collect.num_envs=4",
@@ -52,6 +54,23 @@ def test_oracle_mode_learns_nothing_and_reports_no_accuracy(tmp_path: Path) -> N
     assert result["oracle"] is True and result["queries"] == 0
     assert result["preference_accuracy"] is None and result["preference_accuracy_ceiling"] is None
     assert not (tmp_path / "preferences.npz").exists()
+
+
+def test_a_finished_run_rebuilds_its_learned_preference_model(tmp_path: Path) -> None:
+    eps.train_eps(config(tmp_path / "learned", "frames=400"))
+    trained = load_trained_preferences(tmp_path / "learned")
+    saved = torch.load(tmp_path / "learned" / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
+    for key, value in saved["reward"].items():
+        assert torch.equal(trained.hook.reward.state_dict()[key], value), key
+    pairs, labels = PreferenceDataset.load(tmp_path / "learned" / "preferences.npz").trainable()
+    with torch.no_grad():
+        logits = trained.hook.logits(pairs)
+    assert logits.shape[0] == labels.shape[0] and torch.isfinite(logits).all()
+    eps.train_eps(config(tmp_path / "oracle", "oracle=true", "frames=400"))
+    with pytest.raises(CheckpointError, match="learned no preference model"):
+        load_trained_preferences(tmp_path / "oracle")
+    with pytest.raises(CheckpointError, match="no checkpoint at"):
+        load_trained_preferences(tmp_path / "missing")
 
 
 def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:

@@ -1,15 +1,20 @@
-"""Trained policies from finished runs: rebuilds a run's SAC actor from its checkpoint."""
+"""Finished runs, rebuilt from their checkpoints: a run's SAC actor, or its learned preference model."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from torchrl.modules import ProbabilisticActor
 
 from eps_torchrl.envs.highway.domain import DrivingDomain
 from eps_torchrl.envs.layout import Layout
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
+from eps_torchrl.training.config import validate
+from eps_torchrl.training.preference_hook import PreferenceLearningHook
+from eps_torchrl.training.preference_setup import WEB_KINDS, build_preference_parts
 from eps_torchrl.training.run import make_sac, make_training_env
 
 
@@ -36,3 +41,34 @@ def load_trained_actor(run: str | Path, layout: Layout | DrivingDomain, key: str
     actor = updater.loss.actor_network
     actor.eval()
     return actor
+
+
+@dataclass
+class TrainedPreferences:
+    """A finished EPS or DRLHP run's config, checkpoint and preference hook (``u^_H``, ``T^_A``)."""
+
+    config: DictConfig
+    layout: Layout | DrivingDomain
+    hook: PreferenceLearningHook
+    state: dict[str, Any]
+
+
+def load_trained_preferences(run: str | Path, key: str = "run") -> TrainedPreferences:
+    """Rebuilds the learned preference model of a finished run (EPS or DRLHP, synthetic human)
+    from its checkpoint, for scoring it on pairs it never saw (``hook.logits``)."""
+    path = checkpoint_of(run)
+    if not path.is_file():
+        raise CheckpointError(f"{key}={str(run)!r}: no checkpoint at {str(path)!r}; give a run "
+                              "folder or a checkpoint file")
+    state = load_checkpoint(path)
+    cfg = OmegaConf.create(state["config"])
+    if cfg.get("oracle") or "preferences" not in cfg:
+        raise CheckpointError(f"{key}={str(run)!r} learned no preference model (method={cfg.method!r}, "
+                              f"oracle={cfg.get('oracle')}); give a learned EPS or DRLHP run")
+    if cfg.human.kind in WEB_KINDS:
+        raise CheckpointError(f"{key}={str(run)!r} was labelled by people (human={cfg.human.kind!r}); "
+                              "rebuilding it would restart the labelling service")
+    layout = validate(cfg)
+    parts = build_preference_parts(cfg, layout, task_weight=0.0 if cfg.method == "drlhp" else 1.0)
+    parts.hook.load_state_dict(state["hooks"]["0"])
+    return TrainedPreferences(cfg, layout, parts.hook, state)
