@@ -38,7 +38,8 @@ def test_tiny_eps_run_writes_the_contract_and_its_preferences(tmp_path: Path) ->
     assert saved["bound"] == "task_reward" and saved["bound_steps"] == "nonterminal"  # auto, R_H = r_A
     for key in ("return_mean", "success_rate", "explicability", "preference_accuracy"):
         assert key in saved
-    assert 0.0 <= saved["preference_accuracy"] <= 1.0 and 0.0 <= saved["preference_accuracy_ceiling"] <= 1.0
+    assert 0.0 <= saved["preference_accuracy"] <= 1.0
+    assert 0.0 <= saved["preference_accuracy_her_scores"] <= 1.0  # how often her own scores predict her
     data = PreferenceDataset.load(tmp_path / "preferences.npz")
     assert len(data) == 40 and data.segment_length == 5 and data.annotators == ["d1-default"]
     assert (tmp_path / "paths.png").is_file()
@@ -52,7 +53,7 @@ def test_unbiased_human_and_labeler_settings_from_the_command_line(tmp_path: Pat
 def test_oracle_mode_learns_nothing_and_reports_no_accuracy(tmp_path: Path) -> None:
     result = eps.train_eps(config(tmp_path, "oracle=true", "frames=400"))
     assert result["oracle"] is True and result["queries"] == 0
-    assert result["preference_accuracy"] is None and result["preference_accuracy_ceiling"] is None
+    assert result["preference_accuracy"] is None and result["preference_accuracy_her_scores"] is None
     assert not (tmp_path / "preferences.npz").exists()
 
 

@@ -10,7 +10,7 @@ from tensordict import TensorDict
 
 from eps_torchrl.envs import load_layout, make_navigation
 from eps_torchrl.humans import BeliefMotion, LabelerSettings, gaussian_kl, make_human
-from eps_torchrl.preferences.models import preference_accuracy_ceiling
+from eps_torchrl.preferences.models import her_scores_accuracy
 
 
 def pairs_from_rollout(n_pairs: int = 32, k: int = 10, seed: int = 0) -> TensorDict:
@@ -122,18 +122,18 @@ def test_mistakes_ties_skips_and_myopia() -> None:
     assert torch.allclose(myopic.segment_scores(pairs), (per_step * weights).sum(-1), atol=1e-4)
 
 
-def test_accuracy_ceiling_is_how_often_her_own_scores_predict_her_answers() -> None:
+def test_her_scores_accuracy_is_how_often_her_own_scores_predict_her_answers() -> None:
     pairs = pairs_from_rollout(n_pairs=200)
     clean = make_human("d1", deterministic=True).label(pairs)
-    assert preference_accuracy_ceiling(clean) == 1.0
+    assert her_scores_accuracy(clean) == 1.0
     always_wrong = make_human("d1", deterministic=True, mistake_rate=1.0).label(pairs)
-    assert preference_accuracy_ceiling(always_wrong) == 0.0
+    assert her_scores_accuracy(always_wrong) == 0.0
     some = make_human("d1", deterministic=True, mistake_rate=0.25, seed=2).label(pairs)
     kept = (some["label"] == clean["label"]).float().mean().item()
-    assert preference_accuracy_ceiling(some) == pytest.approx(kept) and 0.65 < kept < 0.85
+    assert her_scores_accuracy(some) == pytest.approx(kept) and 0.65 < kept < 0.85
     sampled = make_human("d1", beta=0.2, seed=3).label(pairs)  # a noisy chooser: well below 1
-    assert 0.6 < preference_accuracy_ceiling(sampled) < 0.9
-    assert math.isnan(preference_accuracy_ceiling(make_human("d1", equal_margin=1e9).label(pairs)))  # all ties
+    assert 0.6 < her_scores_accuracy(sampled) < 0.9
+    assert math.isnan(her_scores_accuracy(make_human("d1", equal_margin=1e9).label(pairs)))  # all ties
 
 
 @pytest.mark.parametrize(

@@ -58,12 +58,13 @@ def preference_accuracy(logits: torch.Tensor, labels: torch.Tensor) -> float:
     return (predicted[strict] == (labels[strict] > 0.5)).float().mean().item()
 
 
-def preference_accuracy_ceiling(answers: TensorDictBase) -> float:
-    """The accuracy her own scores reach on her answers (``label``, ``score`` ``[N, 2]``).
+def her_scores_accuracy(answers: TensorDictBase) -> float:
+    """How often her own scores predict her answers (``label``, ``score`` ``[N, 2]``).
 
-    A model that knew her scores exactly would predict the higher-scored segment; it still
-    misses where she sampled the other one, so this is the most any model can reach on these
-    pairs. A low held-out accuracy beside a low ceiling says the pairs are hard to tell apart.
+    A model that knew her scores exactly would predict the higher-scored segment and still miss
+    where she sampled the other one, so no model beats this on these pairs. Her scores use the
+    realised next state, which ``u^_H(s, a)`` cannot see, so the reachable accuracy is lower.
+    Beside a model's accuracy it tells hard pairs (both low) from a poor model (only it low).
     """
     scores = answers["score"]
     return preference_accuracy(scores[:, 0] - scores[:, 1], answers["label"])

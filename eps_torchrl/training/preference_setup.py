@@ -16,7 +16,7 @@ from eps_torchrl.humans import SyntheticHuman, make_human
 from eps_torchrl.humans.scoring import ScoringLabeler
 from eps_torchrl.modules import GaussianDynamics, SurrogateReward
 from eps_torchrl.preferences import make_selector, sample_pairs
-from eps_torchrl.preferences.models import preference_accuracy, preference_accuracy_ceiling
+from eps_torchrl.preferences.models import her_scores_accuracy, preference_accuracy
 from eps_torchrl.training.config import resolved_bound
 from eps_torchrl.training.preference_hook import Labeler, PreferenceLearningHook, PreferenceSchedule
 from eps_torchrl.training.run import make_replay_buffer
@@ -154,7 +154,7 @@ def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout |
     hook = parts.hook
     extra: dict[str, Any] = {"lam": cfg.lam, "human": cfg.human.kind, "oracle": cfg.oracle,
                              "bound": parts.shaping.bound, "queries": len(hook.dataset),
-                             "preference_accuracy": None, "preference_accuracy_ceiling": None,
+                             "preference_accuracy": None, "preference_accuracy_her_scores": None,
                              "measured_with": parts.human.name}
     if parts.shaping.bound != "none":
         extra["bound_steps"] = parts.shaping.bound_steps
@@ -172,7 +172,7 @@ def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout |
         with torch.no_grad():
             extra["preference_accuracy"] = preference_accuracy(hook.logits(held_out[keep]),
                                                                answers["label"][keep])
-        extra["preference_accuracy_ceiling"] = preference_accuracy_ceiling(answers[keep])
+        extra["preference_accuracy_her_scores"] = her_scores_accuracy(answers[keep])
     return extra
 
 

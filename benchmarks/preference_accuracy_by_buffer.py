@@ -1,16 +1,15 @@
-"""Held-out preference accuracy of finished EPS runs beside its ceiling, on each run's buffer.
+"""Held-out preference accuracy of finished EPS runs on every listed run's buffer, beside hers.
 
-A run's held-out accuracy depends on the pairs as much as on its ``u^_H``: pairs of near-equal
-segments are coin flips for her too. For every listed run (same domain and human), this
-rebuilds ``u^_H`` and ``T^_A`` from its checkpoint and scores them on 1,000 fresh pairs from
-*every* listed run's replay buffer, each answered once by a fresh copy of her; beside each
-buffer it gives the ceiling (the accuracy of her own scores on those answers). A model that is
-poor scores low on every buffer; hard pairs score low for every model and lower the ceiling.
-On the navigation domains it splits each accuracy by whether a segment of the pair falls into
-the pit (the terminal step ``u^_H`` must learn from the few pairs that show it), and gives the
-model's mean step score at the pit steps and elsewhere beside hers.
+A run's held-out accuracy depends on the pairs as much as on its ``u^_H``. For every listed run
+(same domain and human) this rebuilds ``u^_H`` and ``T^_A`` from its checkpoint and scores them
+on 1,000 fresh pairs from *every* listed run's replay buffer, each answered once by a fresh copy
+of her; beside each it gives how often her own scores predict those answers (no model beats
+that). A poor model scores low on every buffer; a buffer whose pairs it was never taught scores
+low for every model. On the navigation domains it splits each accuracy by whether a segment of
+the pair falls into the pit, and gives the model's mean step score (``u^_H + log T^_A``) at the
+pit steps and elsewhere beside hers.
 
-    python benchmarks/accuracy_ceiling.py runs/bound_nt/unbiased_d1_lam1.0_seed{0,1,2}
+    python benchmarks/preference_accuracy_by_buffer.py runs/bound_nt/unbiased_d1_lam1.0_seed{1,2}
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ import torch
 
 from eps_torchrl.humans import make_human
 from eps_torchrl.preferences import sample_pairs, segment_buffer
-from eps_torchrl.preferences.models import preference_accuracy, preference_accuracy_ceiling
+from eps_torchrl.preferences.models import her_scores_accuracy, preference_accuracy
 from eps_torchrl.training.checkpoint import restore_replay_buffer
 from eps_torchrl.training.preference_setup import labeler_settings, measuring_kind
 from eps_torchrl.training.trained import checkpoint_of, load_trained_preferences
@@ -57,7 +56,7 @@ def main() -> None:
     ap.add_argument("runs", nargs="+", type=Path, help="learned-EPS run folders (or checkpoints)")
     ap.add_argument("--pairs", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0, help="seeds the pairs and her answers")
-    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/accuracy_ceiling.json"))
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/preference_accuracy_by_buffer.json"))
     args = ap.parse_args()
     torch.set_num_threads(1)
     paths = [checkpoint_of(run).resolve() for run in args.runs]
@@ -87,7 +86,7 @@ def main() -> None:
                 logits = hook.logits(pairs).mean(-1)  # the ensemble mean, as preference_accuracy takes it
             row = {"model": model_run, "pairs_from": pairs_run,
                    "accuracy": round(preference_accuracy(logits, answers["label"]), 4),
-                   "ceiling": round(preference_accuracy_ceiling(answers), 4)}
+                   "her_scores_accuracy": round(her_scores_accuracy(answers), 4)}
             pit = pit_pairs(pairs)
             if pit is not None and pit.any():
                 row |= {"pit_pairs": int(pit.sum()),
@@ -97,7 +96,7 @@ def main() -> None:
                         **step_scores_at_the_pit(hook, her, pairs)}
             rows.append(row)
             print(f"u^_H of {model_run} on pairs of {pairs_run}: accuracy {row['accuracy']:.1%}, "
-                  f"ceiling {row['ceiling']:.1%}"
+                  f"her scores {row['her_scores_accuracy']:.1%}"
                   + ("" if "pit_pairs" not in row else f"; the {row['pit_pairs']} pairs with a pit step: "
                      f"{row['accuracy_pit_pairs']:.1%}, the others {row['accuracy_other_pairs']:.1%}")
                   + ("" if "her_step_score_pit" not in row else
