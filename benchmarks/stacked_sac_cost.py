@@ -10,15 +10,19 @@ process and on the same kind of batches:
 
 It reports milliseconds per *run*-update (a stacked call's time / K). Timing only: the
 stacked update averages the losses over runs, which scales each run's gradients by 1/K
-(Adam removes most of that) and is not the recipe's update.
+(Adam removes most of that) and is not the recipe's update. With ``--bf16`` it also times
+each stacked update under CPU autocast to bfloat16 (fp32 weights and Adam; the matmuls in
+bf16, which CPUs with AMX or AVX512-BF16 run several times faster); timing only, its
+learning is not checked.
 
-    python benchmarks/stacked_sac_cost.py [--widths 64 256] [--runs 1 5 15] [--threads 1]
+    python benchmarks/stacked_sac_cost.py [--widths 64 256] [--runs 1 5 15] [--threads 1] [--bf16]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -64,6 +68,14 @@ def stacked_batches(runs: int, n: int, seed: int = 0) -> list[dict[str, torch.Te
     return out
 
 
+def in_bf16(update):
+    """``update`` under CPU autocast to bfloat16."""
+    def run(batch):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            update(batch)
+    return run
+
+
 def ms_per_call(fn, batches: list, warmup: int) -> float:
     for b in batches[:warmup]:
         fn(b)
@@ -81,6 +93,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds; best of each kept")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--bf16", action="store_true", help="also time the stacked updates in bf16 autocast")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/stacked_sac_cost.json"))
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -94,14 +107,21 @@ def main() -> None:
         candidates[f"recipe_w{width}"] = (updater, recipe_batches, 1)
         for runs in args.runs:
             sac = StackedPlainSAC(runs, width)
-            candidates[f"stacked_w{width}_k{runs}"] = (sac.update, stacked_batches(runs, n), runs)
+            batches = stacked_batches(runs, n)
+            candidates[f"stacked_w{width}_k{runs}"] = (sac.update, batches, runs)
+            if args.bf16:
+                candidates[f"stacked_w{width}_k{runs}_bf16"] = (in_bf16(StackedPlainSAC(runs, width).update),
+                                                                batches, runs)
+    load_before = os.getloadavg()[0]  # other work on the machine, recorded beside the timings
     best = {k: float("inf") for k in candidates}
     for _ in range(args.rounds):  # alternate so machine noise hits every candidate alike
         for name, (fn, data, runs) in candidates.items():
             best[name] = min(best[name], ms_per_call(fn, data, args.warmup) / runs)
     reference = f"recipe_w{max(args.widths)}"
     result = {
-        "threads": args.threads, "batch": BATCH, "widths": args.widths, "runs": args.runs,
+        "threads": args.threads, "batch": BATCH, "bf16": args.bf16,
+        "load_average_1min": {"before": round(load_before, 2), "after": round(os.getloadavg()[0], 2)},
+        "widths": args.widths, "runs": args.runs,
         "ms_per_run_update": {k: round(v, 3) for k, v in best.items()},
         f"speedup_vs_{reference}": {k: round(best[reference] / v, 2) for k, v in best.items()},
     }
