@@ -71,12 +71,30 @@ def test_lambda_trends_are_reported_for_learned_and_oracle_eps_separately() -> N
                                     "spearman_lam_explicability": pytest.approx(1.0),
                                     "spearman_lam_return_within_seeds": pytest.approx(-1.0),
                                     "spearman_lam_explicability_within_seeds": pytest.approx(1.0),
-                                    "runs": 3, "seeds_swept": 1}
+                                    "runs": 3, "seeds_swept": 1,
+                                    "per_seed": [{"seed": 0, "lams": [0.0, 1.0, 3.0],
+                                                  "return": pytest.approx(-1.0),
+                                                  "explicability": pytest.approx(1.0)}]}
     assert trends["eps"]["spearman_lam_return"] == pytest.approx(-0.5)
     assert trends["eps"]["spearman_lam_explicability"] == pytest.approx(0.5)
     table = markdown(summarise(runs, results))
     assert "| d2 | eps_oracle | 3 | -1.00 | 1.00 | 1 | -1.00 | 1.00 |" in table
     assert "| d2 | eps | 3 | -0.50 | 0.50 | 1 | -0.50 | 0.50 |" in table
+    assert "| d2 | eps | 0 | 0, 1, 3 | -0.50 | 0.50 |  |  |" in table  # two lambdas > 0: no sub-trend
+
+
+def test_each_seed_sweep_is_reported_with_and_without_lambda_0() -> None:
+    lams = (0.0, 0.5, 1.0, 2.0)
+    runs = [Run("eps", "d3", seed, lam) for seed in (0, 1) for lam in lams]
+    returns = {0: [120.0, 140.0, 139.0, 138.0], 1: [140.0, 139.0, 138.0, 137.0]}
+    results = {Run("eps", "d3", seed, lam).name: {"return_mean": returns[seed][i], "explicability": 100.0 + i}
+               for seed in (0, 1) for i, lam in enumerate(lams)}
+    per_seed = summarise(runs, results)["lambda_trends"]["d3"]["eps"]["per_seed"]
+    assert [sw["seed"] for sw in per_seed] == [0, 1]
+    assert per_seed[0]["return"] == pytest.approx(0.2)  # lambda 0's low return reads as a rise
+    assert per_seed[0]["return_lam_positive"] == pytest.approx(-1.0)  # without it, a fall
+    assert per_seed[1]["return"] == pytest.approx(-1.0) and per_seed[1]["explicability_lam_positive"] == 1.0
+    assert "| d3 | eps | 0 | 0, 0.5, 1, 2 | 0.20 | 1.00 | -1.00 | 1.00 |" in markdown(summarise(runs, results))
 
 
 def test_lambda_trend_within_seeds_is_not_spoilt_by_one_seed_running_higher() -> None:

@@ -122,6 +122,22 @@ def _within_seeds(sweeps: list[list[dict[str, Any]]], key: str) -> float:
     return statistics.fmean(found) if found else math.nan
 
 
+def _seed_trend(sweep: list[dict[str, Any]]) -> dict[str, Any]:
+    """One seed's own sweep: its lambdas and Spearman(lambda, return / explicability); also over
+    lambda > 0 alone where it has lambda 0, to compare with oracle sweeps that skip lambda 0."""
+    def trend(found: list[dict[str, Any]], key: str) -> float:
+        return spearman([r["lam"] for r in found], [r[key] for r in found])
+
+    out: dict[str, Any] = {"seed": sweep[0]["seed"], "lams": sorted(r["lam"] for r in sweep),
+                           "return": trend(sweep, "return_mean"),
+                           "explicability": trend(sweep, "explicability")}
+    positive = [r for r in sweep if r["lam"] > 0]
+    if len(positive) >= 3 and len(positive) < len(sweep):
+        out |= {"return_lam_positive": trend(positive, "return_mean"),
+                "explicability_lam_positive": trend(positive, "explicability")}
+    return out
+
+
 def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Per (method, domain, lambda): mean and std over seeds of every column; lambda trends per domain."""
     groups: dict[tuple, list[dict]] = defaultdict(list)
@@ -152,7 +168,8 @@ def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[s
                     "spearman_lam_explicability": spearman(lam, [r["explicability"] for r in found]),
                     "spearman_lam_return_within_seeds": _within_seeds(sweeps, "return_mean"),
                     "spearman_lam_explicability_within_seeds": _within_seeds(sweeps, "explicability"),
-                    "runs": len(found), "seeds_swept": len(sweeps)}
+                    "runs": len(found), "seeds_swept": len(sweeps),
+                    "per_seed": [_seed_trend(sw) for sw in sweeps]}
     return {"rows": rows, "lambda_trends": trends, "claims": claims(runs, results),
             "learned_minus_oracle": oracle_gaps(runs, results)}
 
@@ -188,6 +205,19 @@ def markdown(summary: dict[str, Any]) -> str:
                                   f"{t['spearman_lam_explicability' + k]:.2f}" for k in ("", "_within_seeds"))
                 lines.append(f"| {domain} | {method} | {t['runs']} | {pooled} | {t['seeds_swept']} | "
                              f"{within} |")
+        lines += ["", "Each seed's own sweep (lambda > 0: the same sweep without lambda 0, to compare with "
+                  "oracle sweeps run from lambda 0.5):", "",
+                  "| domain | method | seed | lambdas | Spearman(lambda, return) | "
+                  "Spearman(lambda, explicability) | lambda > 0: return | lambda > 0: explicability |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for domain, methods in summary["lambda_trends"].items():
+            for method, t in methods.items():
+                for sw in t["per_seed"]:
+                    lams = ", ".join(f"{lam:g}" for lam in sw["lams"])
+                    positive = " | ".join(f"{sw[k]:.2f}" if k in sw else "" for k in
+                                          ("return_lam_positive", "explicability_lam_positive"))
+                    lines.append(f"| {domain} | {method} | {sw['seed']} | {lams} | {sw['return']:.2f} | "
+                                 f"{sw['explicability']:.2f} | {positive} |")
     lines += claims_markdown(summary.get("claims", ()), summary.get("learned_minus_oracle", ()))
     return "\n".join(lines) + "\n"
 
