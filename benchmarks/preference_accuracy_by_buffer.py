@@ -78,16 +78,15 @@ def main() -> None:
         her = make_human(run.layout, measuring_kind(cfg), seed=args.seed + 10_000, **labeler_settings(cfg))
         answers = her.label(pairs)
         keep = ~answers["skipped"]
-        buffers[name] = (pairs[keep], answers[keep], her)
+        buffers[name] = (pairs[keep], answers[keep], her, pit_pairs(pairs[keep]))
     for model_run, trained in loaded.items():
         hook = trained.hook
-        for pairs_run, (pairs, answers, her) in buffers.items():
+        for pairs_run, (pairs, answers, her, pit) in buffers.items():
             with torch.no_grad():
                 logits = hook.logits(pairs).mean(-1)  # the ensemble mean, as preference_accuracy takes it
             row = {"model": model_run, "pairs_from": pairs_run,
                    "accuracy": round(preference_accuracy(logits, answers["label"]), 4),
                    "her_scores_accuracy": round(her_scores_accuracy(answers), 4)}
-            pit = pit_pairs(pairs)
             if pit is not None and pit.any():
                 row |= {"pit_pairs": int(pit.sum()),
                         "accuracy_pit_pairs": round(preference_accuracy(logits[pit], answers["label"][pit]), 4),

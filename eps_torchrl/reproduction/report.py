@@ -199,25 +199,24 @@ def markdown(summary: dict[str, Any]) -> str:
                   "| domain | method | runs | Spearman(lambda, return) | Spearman(lambda, explicability) "
                   "| seeds swept | within seeds: return | within seeds: explicability |",
                   "|---|---|---|---|---|---|---|---|"]
+        per_seed = []  # each seed's own sweep, for the second table
         for domain, methods in summary["lambda_trends"].items():
             for method, t in methods.items():
                 pooled, within = (f"{t['spearman_lam_return' + k]:.2f} | "
                                   f"{t['spearman_lam_explicability' + k]:.2f}" for k in ("", "_within_seeds"))
                 lines.append(f"| {domain} | {method} | {t['runs']} | {pooled} | {t['seeds_swept']} | "
                              f"{within} |")
-        lines += ["", "Each seed's own sweep (lambda > 0: the same sweep without lambda 0, to compare with "
-                  "oracle sweeps run from lambda 0.5):", "",
-                  "| domain | method | seed | lambdas | Spearman(lambda, return) | "
-                  "Spearman(lambda, explicability) | lambda > 0: return | lambda > 0: explicability |",
-                  "|---|---|---|---|---|---|---|---|"]
-        for domain, methods in summary["lambda_trends"].items():
-            for method, t in methods.items():
                 for sw in t["per_seed"]:
                     lams = ", ".join(f"{lam:g}" for lam in sw["lams"])
                     positive = " | ".join(f"{sw[k]:.2f}" if k in sw else "" for k in
                                           ("return_lam_positive", "explicability_lam_positive"))
-                    lines.append(f"| {domain} | {method} | {sw['seed']} | {lams} | {sw['return']:.2f} | "
-                                 f"{sw['explicability']:.2f} | {positive} |")
+                    per_seed.append(f"| {domain} | {method} | {sw['seed']} | {lams} | {sw['return']:.2f} | "
+                                    f"{sw['explicability']:.2f} | {positive} |")
+        lines += ["", "Each seed's own sweep (lambda > 0: the same sweep without lambda 0, to compare with "
+                  "oracle sweeps run from lambda 0.5):", "",
+                  "| domain | method | seed | lambdas | Spearman(lambda, return) | "
+                  "Spearman(lambda, explicability) | lambda > 0: return | lambda > 0: explicability |",
+                  "|---|---|---|---|---|---|---|---|", *per_seed]
     lines += claims_markdown(summary.get("claims", ()), summary.get("learned_minus_oracle", ()))
     return "\n".join(lines) + "\n"
 

@@ -24,14 +24,19 @@ def checkpoint_of(run: str | Path) -> Path:
     return run if run.is_file() else run / "checkpoints" / "last.pt"
 
 
-def load_trained_actor(run: str | Path, layout: Layout | DrivingDomain, key: str = "run") -> ProbabilisticActor:
-    """The SAC actor of a finished run on ``layout`` or the driving domain (``key`` names the setting
-    in errors)."""
+def load_run_checkpoint(run: str | Path, key: str = "run") -> dict[str, Any]:
+    """The checkpoint of a finished run (folder or file), or an error naming ``key`` and the path."""
     path = checkpoint_of(run)
     if not path.is_file():
         raise CheckpointError(f"{key}={str(run)!r}: no checkpoint at {str(path)!r}; give a run "
                               "folder or a checkpoint file")
-    state = load_checkpoint(path)
+    return load_checkpoint(path)
+
+
+def load_trained_actor(run: str | Path, layout: Layout | DrivingDomain, key: str = "run") -> ProbabilisticActor:
+    """The SAC actor of a finished run on ``layout`` or the driving domain (``key`` names the setting
+    in errors)."""
+    state = load_run_checkpoint(run, key)
     cfg = OmegaConf.merge({"world": "agent"}, state["config"])  # runs from before `world` existed
     if cfg.domain.name != layout.name:
         raise CheckpointError(f"{key}={str(run)!r} was trained on {cfg.domain.name!r}, not on "
@@ -56,11 +61,7 @@ class TrainedPreferences:
 def load_trained_preferences(run: str | Path, key: str = "run") -> TrainedPreferences:
     """Rebuilds the learned preference model of a finished run (EPS or DRLHP, synthetic human)
     from its checkpoint, for scoring it on pairs it never saw (``hook.logits``)."""
-    path = checkpoint_of(run)
-    if not path.is_file():
-        raise CheckpointError(f"{key}={str(run)!r}: no checkpoint at {str(path)!r}; give a run "
-                              "folder or a checkpoint file")
-    state = load_checkpoint(path)
+    state = load_run_checkpoint(run, key)
     cfg = OmegaConf.create(state["config"])
     if cfg.get("oracle") or "preferences" not in cfg:
         raise CheckpointError(f"{key}={str(run)!r} learned no preference model (method={cfg.method!r}, "
