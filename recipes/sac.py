@@ -26,6 +26,7 @@ from eps_torchrl.humans import make_human
 from eps_torchrl.training.config import register_schema
 from eps_torchrl.training.loop import OffPolicyTrainer
 from eps_torchrl.training.run import (
+    BuiltRun,
     believed_world_results,
     eval_env_factory,
     finish_run,
@@ -39,10 +40,11 @@ from eps_torchrl.training.run import (
 )
 
 register_schema()
+SAC_RESUME_KEYS = ("method", "domain", "seed", "world", "sac", "collect")
 
 
-def train_sac(cfg: DictConfig) -> dict:
-    """Builds the parts, trains (or resumes) and writes the run's outputs."""
+def build_sac_run(cfg: DictConfig) -> BuiltRun:
+    """Builds the parts and the trainer of one run, untrained (``.run()`` trains and finishes)."""
     setup = prepare_run(cfg)
     layout = setup.layout
     env = make_training_env(cfg, layout)  # batched, exploring starts
@@ -60,16 +62,22 @@ def train_sac(cfg: DictConfig) -> dict:
         logger=setup.logger,
         config=setup.config,
     )
-    if setup.checkpoint is not None:
-        trainer.resume(setup.checkpoint, must_match=("method", "domain", "seed", "world", "sac", "collect"))
-    trainer.train()
-    extra = believed_world_results(trainer, cfg, layout, setup.run_dir) if cfg.world == "human" else {}
-    measure = None
-    if isinstance(layout, Layout):  # scored by her, as EPS is; driving has its own raters
-        human = make_human(layout)
-        extra["measured_with"] = human.name
-        measure = partial(explicability, human)
-    return finish_run(trainer, setup, cfg, extra, measure)
+
+    def finish() -> dict:
+        extra = believed_world_results(trainer, cfg, layout, setup.run_dir) if cfg.world == "human" else {}
+        measure = None
+        if isinstance(layout, Layout):  # scored by her, as EPS is; driving has its own raters
+            human = make_human(layout)
+            extra["measured_with"] = human.name
+            measure = partial(explicability, human)
+        return finish_run(trainer, setup, cfg, extra, measure)
+
+    return BuiltRun(trainer, setup, SAC_RESUME_KEYS, finish)
+
+
+def train_sac(cfg: DictConfig) -> dict:
+    """Builds the parts, trains (or resumes) and writes the run's outputs."""
+    return build_sac_run(cfg).run()
 
 
 @hydra.main(config_path="../configs", config_name="sac", version_base="1.3")

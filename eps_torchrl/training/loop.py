@@ -99,44 +99,73 @@ class OffPolicyTrainer:
     # ------------------------------------------------------------------ main loop
     def train(self) -> list[dict[str, float]]:
         """Trains to ``settings.frames``; returns the evaluation history (learning curve)."""
-        s = self.settings
-        bar = tqdm(total=s.frames, initial=self.frames, desc="frames", unit="f",
-                   dynamic_ncols=True, mininterval=2.0)
+        bar = self.progress_bar()
         start = time.perf_counter() - self.wall_seconds
-        for batch in self.collector if self.frames < s.frames else ():
-            self.frames += batch.numel()
-            self.buffer.extend(batch)
-            metrics = self._episode_stats(batch)
-            for hook in self.hooks:
-                metrics.update(hook(self, batch))
-            if self.frames >= s.init_random_frames:
-                metrics.update(self._update(round(batch.numel() * s.updates_per_frame)))
+        for batch in self.collector if not self.done else ():
+            metrics = self.absorb(batch)
+            metrics.update(self._update(self.updates_due(batch)))
             self.wall_seconds = time.perf_counter() - start
-            metrics["fps"] = self.frames / max(self.wall_seconds, 1e-9)
-            self._log(metrics)
-            if self.frames >= self._next_eval or self.frames >= s.frames:
-                self.evaluate_and_record()
-                self._next_eval += s.eval_every
-            if self.frames >= self._next_ckpt or self.frames >= s.frames:
+            self.record(metrics)
+            if self.checkpoint_due():
                 self.save()
-                self._next_ckpt += s.checkpoint_every
             bar.update(batch.numel())
             bar.set_postfix(ret=f"{self.history[-1]['return_mean']:.1f}" if self.history else "-",
                             upd=self.updates)
-            if self.frames >= s.frames:
+            if self.done:
                 break
         bar.close()
         self.collector.shutdown()
         return self.history
 
+    # The steps of one iteration, public so that a group of trainers can run them in lockstep
+    # with one stacked update (``eps_torchrl.training.group``).
+    @property
+    def done(self) -> bool:
+        return self.frames >= self.settings.frames
+
+    def progress_bar(self) -> tqdm:
+        return tqdm(total=self.settings.frames, initial=self.frames, desc="frames", unit="f",
+                    dynamic_ncols=True, mininterval=2.0)
+
+    def absorb(self, batch: TensorDictBase) -> dict[str, float]:
+        """Counts, stores and runs the hooks on a collected batch; returns their metrics."""
+        self.frames += batch.numel()
+        self.buffer.extend(batch)
+        metrics = self._episode_stats(batch)
+        for hook in self.hooks:
+            metrics.update(hook(self, batch))
+        return metrics
+
+    def updates_due(self, batch: TensorDictBase) -> int:
+        """How many SAC updates follow this batch (none before ``init_random_frames`` or a full batch)."""
+        s = self.settings
+        if self.frames < s.init_random_frames or len(self.buffer) < self.buffer.batch_size:
+            return 0
+        return max(round(batch.numel() * s.updates_per_frame), 0)
+
+    def record(self, metrics: dict[str, float]) -> None:
+        """Logs an iteration's metrics and evaluates when due (``wall_seconds`` already set)."""
+        metrics["fps"] = self.frames / max(self.wall_seconds, 1e-9)
+        self._log(metrics)
+        if self.frames >= self._next_eval or self.done:
+            self.evaluate_and_record()
+            self._next_eval += self.settings.eval_every
+
+    def checkpoint_due(self) -> bool:
+        """True when a checkpoint is due now (advances the schedule)."""
+        if self.frames >= self._next_ckpt or self.done:
+            self._next_ckpt += self.settings.checkpoint_every
+            return True
+        return False
+
     def _update(self, n: int) -> dict[str, float]:
-        if len(self.buffer) < self.buffer.batch_size or n <= 0:
+        if n <= 0:
             return {}
         total = torch.zeros(len(METRIC_NAMES))
         for _ in range(n):
             total += self.updater(self.buffer.sample())
         self.updates += n
-        return {f"train/{k}": v for k, v in zip(METRIC_NAMES, (total / n).tolist(), strict=True)}
+        return update_metrics(total / n)
 
     def _episode_stats(self, batch: TensorDictBase) -> dict[str, float]:
         done = batch["next", "done"].squeeze(-1)
@@ -236,6 +265,11 @@ class OffPolicyTrainer:
         path = Path(path or self.run_dir / "learning_curve.json")
         path.write_text(json.dumps(self.history, indent=1))
         return path
+
+
+def update_metrics(mean: torch.Tensor) -> dict[str, float]:
+    """The logged names of one member's mean SAC metrics (in ``METRIC_NAMES`` order)."""
+    return {f"train/{k}": v for k, v in zip(METRIC_NAMES, mean.tolist(), strict=True)}
 
 
 def _lookup(config: dict, dotted: str) -> Any:

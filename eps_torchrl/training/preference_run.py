@@ -17,6 +17,7 @@ from eps_torchrl.training.preference_setup import (
     preference_results,
 )
 from eps_torchrl.training.run import (
+    BuiltRun,
     eval_env_factory,
     finish_run,
     loop_settings,
@@ -27,8 +28,8 @@ from eps_torchrl.training.run import (
 )
 
 
-def train_with_preferences(cfg: DictConfig, task_weight: float) -> dict[str, Any]:
-    """Builds the parts, trains (or resumes) and writes the run's outputs; returns eval.json."""
+def build_preference_run(cfg: DictConfig, task_weight: float) -> BuiltRun:
+    """Builds the parts and the trainer of one run, untrained (``.run()`` trains and finishes)."""
     setup = prepare_run(cfg)
     layout = setup.layout
     env = make_training_env(cfg, layout)  # batched, exploring starts
@@ -42,16 +43,20 @@ def train_with_preferences(cfg: DictConfig, task_weight: float) -> dict[str, Any
         eval_env_fn=eval_env_factory(cfg, layout),
         hooks=[parts.hook], config=setup.config,
     )
-    try:
-        if setup.checkpoint is not None:
-            trainer.resume(setup.checkpoint, must_match=PREFERENCE_RESUME_KEYS)
-        trainer.train()
-    finally:
-        parts.close()  # stops the labelling service of human=web
-    extra = preference_results(parts, cfg, layout, setup.run_dir)
-    return finish_run(trainer, setup, cfg, extra, measure=lambda episodes: {
-        **explicability(parts.human, episodes),
-        **comparisons(parts.human, episodes, cfg.compare.sac_run, cfg.compare.expected_run)})
+
+    def finish() -> dict[str, Any]:
+        extra = preference_results(parts, cfg, layout, setup.run_dir)
+        return finish_run(trainer, setup, cfg, extra, measure=lambda episodes: {
+            **explicability(parts.human, episodes),
+            **comparisons(parts.human, episodes, cfg.compare.sac_run, cfg.compare.expected_run)})
+
+    # close stops the labelling service of human=web
+    return BuiltRun(trainer, setup, PREFERENCE_RESUME_KEYS, finish, close=parts.close)
+
+
+def train_with_preferences(cfg: DictConfig, task_weight: float) -> dict[str, Any]:
+    """Builds the parts, trains (or resumes) and writes the run's outputs; returns eval.json."""
+    return build_preference_run(cfg, task_weight).run()
 
 
 def summary_line(result: dict[str, Any]) -> str:

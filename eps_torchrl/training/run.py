@@ -51,6 +51,35 @@ class RunSetup:
     config: dict
 
 
+@dataclass
+class BuiltRun:
+    """A recipe run built and ready to train: its trainer, what a resume must match, how it ends.
+
+    ``run()`` is what a recipe does alone; a stacked group (``eps_torchrl.training.group``)
+    builds several, trains them in lockstep and then calls each one's ``close`` and ``finish``.
+    """
+
+    trainer: OffPolicyTrainer
+    setup: RunSetup
+    must_match: tuple[str, ...]
+    finish: Callable[[], dict[str, Any]]  # final evaluation and outputs; returns eval.json
+    close: Callable[[], None] = lambda: None  # stops what the run started (a labelling service)
+
+    def resume_if_asked(self) -> None:
+        """Restores the checkpoint the config's ``resume=`` names, checking ``must_match``."""
+        if self.setup.checkpoint is not None:
+            self.trainer.resume(self.setup.checkpoint, must_match=self.must_match)
+
+    def run(self) -> dict[str, Any]:
+        """Resumes if asked, trains to the budget, closes and writes the outputs."""
+        try:
+            self.resume_if_asked()
+            self.trainer.train()
+        finally:
+            self.close()
+        return self.finish()
+
+
 def seed_everything(seed: int) -> None:
     """Seeds torch, numpy and random (the envs have their own generators)."""
     torch.manual_seed(seed)
@@ -254,7 +283,7 @@ def load_eval_trajectories(path: str | Path) -> TensorDictBase:
 
 
 __all__ = [
-    "OffPolicyTrainer", "RunSetup", "eval_env_factory", "finish_run", "load_eval_trajectories",
+    "BuiltRun", "OffPolicyTrainer", "RunSetup", "eval_env_factory", "finish_run", "load_eval_trajectories",
     "loop_settings", "make_collector", "make_replay_buffer", "make_sac", "make_training_env",
     "prepare_run", "run_cli", "seed_everything",
 ]

@@ -1,0 +1,146 @@
+"""Several recipe runs trained in one process in lockstep, their SAC updates stacked into one step.
+
+Each member is built exactly as its recipe builds it (its own env, collector, buffer, hooks,
+logger, run directory and outputs); only the SAC step is shared, as one
+:class:`StackedSACUpdater` call for all members. The group checkpoint is one file, written
+atomically, holding every member's full state, so a stopped group resumes where it was. Each
+member's ``checkpoints/last.pt`` is written beside it as a plain recipe checkpoint (what
+``load_trained_actor`` and a lone ``resume=`` read).
+
+The members draw from the process's shared random generators, so a member is reproducible
+within its group (same members, same order) but not bitwise equal to the same run alone. Its
+initial networks are the ones it would have alone: each member is built right after its seeding.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm.auto import tqdm
+
+from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from eps_torchrl.training.loop import update_metrics
+from eps_torchrl.training.run import BuiltRun
+from eps_torchrl.training.sac_update import METRIC_NAMES
+from eps_torchrl.training.stacked_sac import StackedSACUpdater
+from eps_torchrl.utils.atomic import atomic_write
+
+SCHEDULE = ("frames", "frames_per_batch", "init_random_frames", "updates_per_frame", "eval_every",
+            "checkpoint_every")
+
+
+class GroupError(ValueError):
+    """The runs cannot train as one group (different schedules, shared run directories)."""
+
+
+class RunGroup:
+    """Trains ``runs`` in lockstep with one stacked SAC update; ``train()`` then ``finish()``.
+
+    Args:
+        runs: built recipe runs (``build_sac_run``, ``build_preference_run``) with the same
+            schedule; their own ``resume=`` is not used (the group checkpoint is).
+        checkpoint: the group checkpoint file; if it exists, training resumes from it.
+        bf16: the stacked update's forward in CPU bfloat16 autocast.
+    """
+
+    def __init__(self, runs: Sequence[BuiltRun], checkpoint: str | Path, bf16: bool = False) -> None:
+        if not runs:
+            raise GroupError("runs is empty; a group needs at least one run")
+        self.runs, self.checkpoint, self.bf16 = list(runs), Path(checkpoint), bf16
+        self.trainers = [r.trainer for r in self.runs]
+        dirs = [str(t.run_dir.resolve()) for t in self.trainers]
+        if len(set(dirs)) != len(dirs):
+            raise GroupError(f"members share a run_dir ({dirs}); each run needs its own")
+        first = asdict(self.trainers[0].settings)
+        for t in self.trainers[1:]:
+            other = asdict(t.settings)
+            for key in SCHEDULE:
+                if other[key] != first[key]:
+                    raise GroupError(f"{t.run_dir} has {key}={other[key]!r} but {self.trainers[0].run_dir} "
+                                     f"has {key}={first[key]!r}; stacked runs share one schedule")
+        self.stacked: StackedSACUpdater | None = None
+
+    # ------------------------------------------------------------------ training
+    def train(self) -> None:
+        """Trains every member to the budget (resuming from the group checkpoint if it exists)."""
+        if self.checkpoint.exists():
+            self._resume(load_checkpoint(self.checkpoint))
+        self.stacked = StackedSACUpdater([t.updater for t in self.trainers], bf16=self.bf16)
+        lead = self.trainers[0]
+        bar = tqdm(total=lead.settings.frames, initial=lead.frames, unit="f", dynamic_ncols=True,
+                   desc=f"frames ({len(self.trainers)} runs)", mininterval=2.0)
+        start = time.perf_counter() - lead.wall_seconds
+        collectors = [iter(t.collector) for t in self.trainers] if not lead.done else []
+        while collectors and not lead.done:
+            batches = [next(c) for c in collectors]
+            metrics = [t.absorb(b) for t, b in zip(self.trainers, batches, strict=True)]
+            for k, m in enumerate(self._update(batches)):
+                metrics[k].update(m)
+            for k, t in enumerate(self.trainers):  # the acting policies follow the update
+                self.stacked.write_back(k, t.updater, optimizer_state=False)
+            wall = time.perf_counter() - start
+            for t, m in zip(self.trainers, metrics, strict=True):
+                t.wall_seconds = wall
+                t.record(m)
+            if any([t.checkpoint_due() for t in self.trainers]):  # a list: every schedule advances
+                self.save()
+            bar.update(batches[0].numel())
+            bar.set_postfix(ret="/".join(f"{t.history[-1]['return_mean']:.0f}" if t.history else "-"
+                                         for t in self.trainers))
+        bar.close()
+        for t in self.trainers:
+            t.collector.shutdown()
+
+    def _update(self, batches: Sequence) -> list[dict[str, float]]:
+        due = {t.updates_due(b) for t, b in zip(self.trainers, batches, strict=True)}
+        if len(due) != 1:
+            raise GroupError(f"members are due different numbers of updates {sorted(due)}")
+        n = due.pop()
+        if n <= 0:
+            return [{} for _ in self.trainers]
+        total = torch.zeros(len(self.trainers), len(METRIC_NAMES))
+        for _ in range(n):
+            total += self.stacked([t.buffer.sample() for t in self.trainers])
+        for t in self.trainers:
+            t.updates += n
+        return [update_metrics(row) for row in total / n]
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self) -> Path:
+        """Writes the group checkpoint (atomically), then each member's own ``last.pt``."""
+        for k, t in enumerate(self.trainers):
+            self.stacked.write_back(k, t.updater)
+        states = [t.state_dict() for t in self.trainers]
+        save_checkpoint({"run_dirs": [str(t.run_dir) for t in self.trainers], "members": states},
+                        self.checkpoint)
+        for t, state in zip(self.trainers, states, strict=True):
+            save_checkpoint(state, t.checkpoint_path)
+        return self.checkpoint
+
+    def _resume(self, state: dict[str, Any]) -> None:
+        ours = [str(t.run_dir) for t in self.trainers]
+        if state.get("run_dirs") != ours:
+            raise CheckpointError(f"group checkpoint {str(self.checkpoint)!r} holds runs "
+                                  f"{state.get('run_dirs')} but this group has {ours}")
+        for run, member in zip(self.runs, state["members"], strict=True):
+            run.trainer.resume(member, must_match=run.must_match)
+        torch.set_rng_state(state["members"][-1]["torch_rng"])
+
+    # ------------------------------------------------------------------ outputs
+    def finish(self) -> list[dict[str, Any]]:
+        """Closes every member and writes its outputs; eval.json records the group it trained in."""
+        results = []
+        group = {"members": len(self.runs), "bf16": self.bf16, "checkpoint": str(self.checkpoint)}
+        for run in self.runs:
+            run.close()
+            result = {**run.finish(), "stacked_group": group}
+            text = (json.dumps(result, indent=2) + "\n").encode()
+            atomic_write(run.trainer.run_dir / "eval.json", lambda f, text=text: f.write(text))
+            results.append(result)
+        return results

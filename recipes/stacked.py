@@ -1,0 +1,88 @@
+"""Several runs of one recipe in one process, their SAC updates stacked (seeds or lambdas at once).
+
+    python recipes/stacked.py eps_sac --member lam=0 --member lam=1 --member lam=3 -- domain=d1 seed=0
+    python recipes/stacked.py sac --member seed=0 --member seed=1 --member seed=2 -- domain=d3 --bf16
+
+Each ``--member`` holds that run's overrides (space-separated); the overrides after ``--`` go to
+every member. Each member writes the outputs its recipe writes alone, in its own ``run_dir``
+(the recipe's default, e.g. ``runs/eps/d1/lam1.0_seed0``, unless given), and its eval.json
+records the group under ``stacked_group``. The group checkpoint (``--checkpoint``, by default in
+the first member's parent folder) makes a stopped group resume when the same command is rerun.
+Members must share the schedule (frames, batches, updates per frame, eval and checkpoint
+cadence). ``--bf16`` runs the stacked update's forward in bfloat16 autocast on CPUs that have it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from drlhp import TASK_WEIGHT as DRLHP_WEIGHT
+from eps_sac import TASK_WEIGHT as EPS_WEIGHT
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+from sac import build_sac_run
+
+from eps_torchrl.training.checkpoint import CheckpointError
+from eps_torchrl.training.config import ConfigError
+from eps_torchrl.training.group import GroupError, RunGroup
+from eps_torchrl.training.preference_run import build_preference_run, summary_line
+from eps_torchrl.training.run import BuiltRun
+from eps_torchrl.training.stacked_sac import StackedSACError
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+BUILDERS: dict[str, Callable[[DictConfig], BuiltRun]] = {
+    "eps_sac": lambda cfg: build_preference_run(cfg, EPS_WEIGHT),
+    "drlhp": lambda cfg: build_preference_run(cfg, DRLHP_WEIGHT),
+    "sac": build_sac_run,
+}
+
+
+def member_configs(recipe: str, members: list[str], common: list[str]) -> list[DictConfig]:
+    """Each member's full config, composed as ``python recipes/<recipe>.py`` would compose it."""
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        return [compose(config_name=recipe, overrides=[*common, *m.split()]) for m in members]
+
+
+def default_checkpoint(cfgs: list[DictConfig]) -> Path:
+    """``<first run_dir's parent>/stacked_<K>runs_<hash of the run dirs>.pt``."""
+    dirs = "\n".join(str(c.run_dir) for c in cfgs)
+    digest = hashlib.sha1(dirs.encode()).hexdigest()[:10]
+    return Path(cfgs[0].run_dir).parent / f"stacked_{len(cfgs)}runs_{digest}.pt"
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    own, common = (argv[:argv.index("--")], argv[argv.index("--") + 1:]) if "--" in argv else (argv, [])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("recipe", choices=sorted(BUILDERS))
+    ap.add_argument("--member", action="append", required=True, help="one run's overrides")
+    ap.add_argument("--checkpoint", type=Path, help="group checkpoint (default: beside the runs)")
+    ap.add_argument("--bf16", action="store_true", help="stacked update in bfloat16 autocast")
+    args = ap.parse_args(own)
+    try:
+        cfgs = member_configs(args.recipe, args.member, common)
+        for c in cfgs:
+            if c.resume:
+                raise ConfigError(f"resume={c.resume!r}: a group resumes from its --checkpoint; "
+                                  "leave resume unset")
+        runs = [BUILDERS[args.recipe](c) for c in cfgs]  # each seeds, then builds its nets
+        group = RunGroup(runs, args.checkpoint or default_checkpoint(cfgs), bf16=args.bf16)
+        group.train()
+        results = group.finish()
+    except (ConfigError, CheckpointError, GroupError, StackedSACError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    for cfg, result in zip(cfgs, results, strict=True):
+        line = summary_line(result) if "lam" in result else (
+            f"{result['method']} {result['domain']} seed {result['seed']}: return "
+            f"{result['return_mean']:.1f}, success {result['success_rate']:.0%}")
+        print(f"{line} ({result['wall_seconds']:.0f} s for the group) -> {cfg.run_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

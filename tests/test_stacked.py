@@ -1,0 +1,170 @@
+"""Stacked SAC updates and lockstep groups: equal to the recipe's update, members independent,
+a group of one equal to the run alone, exact resume, and clear errors for runs that cannot stack."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+
+from eps_torchrl.envs import make_navigation
+from eps_torchrl.training import SACUpdater, make_sac_loss
+from eps_torchrl.training.checkpoint import load_checkpoint
+from eps_torchrl.training.group import GroupError, RunGroup
+from eps_torchrl.training.preference_run import build_preference_run
+from eps_torchrl.training.stacked_sac import StackedSACError, StackedSACUpdater
+from tests.helpers import REPO, load_recipe
+
+eps = load_recipe("eps_sac")
+TINY = ["frames=600", "collect.frames_per_batch=100", "collect.num_envs=4",
+        "collect.init_random_frames=200", "sac.hidden=[32,32]", "sac.batch_size=32",
+        "sac.buffer_size=2000", "eval.episodes=8", "eval.every=200", "checkpoint_every=200",
+        "preferences.start_after=200", "preferences.query_every=200", "preferences.queries=40",
+        "preferences.pairs_per_query=20", "preferences.candidates=40", "preferences.segment_length=5",
+        "preferences.dynamics_steps=5", "preferences.reward_epochs=2", "logger=none"]
+
+
+def config(run_dir: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        return compose("eps_sac", overrides=[*TINY, f"run_dir={run_dir}", *overrides])
+
+
+def updater(seed: int, hidden: tuple[int, ...] = (32, 32)) -> SACUpdater:
+    torch.manual_seed(seed)
+    spec = make_navigation("d1").action_spec_unbatched
+    return SACUpdater(make_sac_loss(2, spec, hidden=hidden, obs_range=(0.0, 7.0)))
+
+
+def batch(seed: int, n: int = 64) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    obs = 7 * torch.rand(n, 2, generator=g)
+    terminated = torch.rand(n, 1, generator=g) < 0.1
+    return TensorDict({"observation": obs, "action": 2 * torch.rand(n, 2, generator=g) - 1,
+                       "next": {"observation": obs + 0.1 * torch.randn(n, 2, generator=g),
+                                "reward": torch.randn(n, 1, generator=g), "terminated": terminated,
+                                "done": terminated}}, batch_size=[n])
+
+
+def actor_weights(run: Path) -> dict[str, torch.Tensor]:
+    state = load_checkpoint(run / "checkpoints" / "last.pt")["updater"]["loss"]
+    return {k: v for k, v in state.items() if k.startswith("actor_network_params")}
+
+
+def test_one_member_is_the_recipe_update_bit_for_bit() -> None:
+    alone, member = updater(0), updater(0)
+    stacked = StackedSACUpdater([member])
+    for i in range(4):
+        torch.manual_seed(100 + i)
+        expected = alone(batch(i))
+        torch.manual_seed(100 + i)
+        assert torch.equal(stacked([batch(i)])[0], expected)
+    stacked.write_back(0, member)
+    ours, theirs = alone.loss.state_dict(), member.loss.state_dict()
+    for name in ours:
+        assert torch.equal(ours[name], theirs[name]), name
+    adam_a, adam_b = alone.optimizer.state_dict()["state"], member.optimizer.state_dict()["state"]
+    for i in adam_a:
+        assert torch.equal(adam_a[i]["exp_avg_sq"], adam_b[i]["exp_avg_sq"])
+        assert torch.equal(adam_a[i]["step"], adam_b[i]["step"])
+
+
+def test_a_member_does_not_feel_another_members_batch() -> None:
+    def member0_after(second_batch: int) -> torch.Tensor:
+        stacked = StackedSACUpdater([updater(0), updater(1)])
+        torch.manual_seed(7)
+        for i in range(3):
+            stacked([batch(i), batch(second_batch + i)])
+        return stacked.params["actor_network_params.module.0.module.0.mlp.0.weight"]
+
+    a, b = member0_after(10), member0_after(20)
+    assert torch.equal(a[0], b[0])
+    assert not torch.equal(a[1], b[1])
+
+
+def test_resumed_members_stack_with_their_adam_state() -> None:
+    members = [updater(0), updater(1)]
+    stacked = StackedSACUpdater(members)
+    stacked([batch(0), batch(1)])
+    for k, m in enumerate(members):
+        stacked.write_back(k, m)
+    again = StackedSACUpdater(members)
+    for name, p in stacked.params.items():
+        assert torch.equal(p, again.params[name])
+        moments = stacked.optimizer.state[p]["exp_avg"]
+        assert torch.equal(moments, again.optimizer.state[again.params[name]]["exp_avg"])
+
+
+def test_unstackable_members_are_refused_by_name() -> None:
+    with pytest.raises(StackedSACError, match=r"shapes .* across members"):
+        StackedSACUpdater([updater(0), updater(1, hidden=(16, 16))])
+    with pytest.raises(StackedSACError, match="updaters is empty"):
+        StackedSACUpdater([])
+    fast = updater(1)
+    fast.optimizer.param_groups[0]["lr"] = 1e-3
+    with pytest.raises(StackedSACError, match="Adam lr differs"):
+        StackedSACUpdater([updater(0), fast])
+
+
+def test_a_group_of_one_is_the_run_alone(tmp_path: Path) -> None:
+    alone = eps.train_eps(config(tmp_path / "alone", "frames=400"))
+    group = RunGroup([build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)],
+                     tmp_path / "group.pt")
+    group.train()
+    (member,) = group.finish()
+    assert member["stacked_group"]["members"] == 1
+    for key in ("return_mean", "explicability", "preference_accuracy", "updates"):
+        assert member[key] == alone[key], key
+    a, b = actor_weights(tmp_path / "alone"), actor_weights(tmp_path / "member")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def group_of_two(root: Path, frames: int) -> RunGroup:
+    return RunGroup([build_preference_run(config(root / "a", "lam=0.5", f"frames={frames}"), eps.TASK_WEIGHT),
+                     build_preference_run(config(root / "b", "lam=2", "seed=1", f"frames={frames}"),
+                                          eps.TASK_WEIGHT)], root / "group.pt")
+
+
+def test_a_stopped_group_resumes_as_if_uninterrupted(tmp_path: Path) -> None:
+    whole = group_of_two(tmp_path / "whole", 600)
+    whole.train()
+    half = group_of_two(tmp_path / "half", 300)
+    half.train()
+    assert load_checkpoint(tmp_path / "half" / "group.pt")["members"][0]["frames"] == 300
+    resumed = group_of_two(tmp_path / "half", 600)
+    resumed.train()
+    for name in ("a", "b"):
+        a, b = actor_weights(tmp_path / "whole" / name), actor_weights(tmp_path / "half" / name)
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+    assert [t.frames for t in resumed.trainers] == [600, 600]
+    # the members really differ (their own lam, seed and reward)
+    a, b = actor_weights(tmp_path / "whole" / "a"), actor_weights(tmp_path / "whole" / "b")
+    assert not all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_runs_with_different_schedules_or_one_run_dir_are_refused(tmp_path: Path) -> None:
+    a = build_preference_run(config(tmp_path / "a"), eps.TASK_WEIGHT)
+    b = build_preference_run(config(tmp_path / "b", "eval.every=300"), eps.TASK_WEIGHT)
+    with pytest.raises(GroupError, match="eval_every=300 .* eval_every=200"):
+        RunGroup([a, b], tmp_path / "g.pt")
+    c = build_preference_run(config(tmp_path / "a", "lam=2"), eps.TASK_WEIGHT)
+    with pytest.raises(GroupError, match="share a run_dir"):
+        RunGroup([a, c], tmp_path / "g.pt")
+
+
+def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
+    cmd = [sys.executable, str(REPO / "recipes" / "stacked.py"), "eps_sac",
+           "--member", f"lam=0 run_dir={tmp_path / 'l0'}", "--member", f"lam=1 run_dir={tmp_path / 'l1'}",
+           "--", *TINY, "frames=200", "collect.init_random_frames=100"]
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "eps d1 lam 1.0 seed 0" in done.stdout
+    result = json.loads((tmp_path / "l1" / "eval.json").read_text())
+    assert result["lam"] == 1.0 and result["stacked_group"]["members"] == 2
+    bad = subprocess.run([*cmd, "resume=x.pt"], capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert bad.returncode == 2 and "resume='x.pt'" in bad.stderr
