@@ -21,6 +21,7 @@ from eps_torchrl.reproduction import (
     run_local,
     spearman,
     summarise,
+    tasks,
     with_pit_clearance,
     with_reference_explicability,
 )
@@ -173,3 +174,30 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     log = (tmp_path / "eps_d1_lam0_seed0.log").read_text()
     assert json.loads((tmp_path / "eps_d1_lam0_seed0" / "eval.json").read_text())["lam"] == 0.0
     assert log.count("eps d1 lam 0.0 seed 0") == 2
+
+
+def test_stacking_makes_each_lambda_sweep_one_task() -> None:
+    runs = plan(["sac", "expected", "eps", "eps_oracle"], ["d1"], [0.0, 1.0, 2.0], [0, 1])
+    grouped = tasks(runs, stack=True)
+    assert [t.name for t in grouped] == [
+        "sac_d1_seed0", "expected_d1_seed0", "eps_d1_seed0_stack3", "eps_oracle_d1_seed0_stack3",
+        "sac_d1_seed1", "expected_d1_seed1", "eps_d1_seed1_stack3", "eps_oracle_d1_seed1_stack3"]
+    assert grouped[2].needs == ("sac_d1_seed0", "expected_d1_seed0")
+    assert sorted(r.name for t in grouped for r in t.runs) == sorted(r.name for r in runs)
+    assert [len(t.runs) for t in tasks(runs)] == [1] * len(runs)
+
+
+def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path: Path) -> None:
+    runs = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=TINY)
+    results = run_local(runs, tmp_path, stack=True)
+    assert set(results) == {r.name for r in runs}
+    for name in ("eps_d1_lam0_seed0", "eps_d1_lam1_seed0"):
+        assert results[name]["stacked_group"]["members"] == 2
+        assert results[name]["frames"] == 400 and "win_rate_vs_sac" in results[name]
+    assert results["eps_d1_lam0_seed0"]["lam"] == 0.0 and results["eps_d1_lam1_seed0"]["lam"] == 1.0
+    assert "eps d1 lam 1.0 seed 0" in (tmp_path / "eps_d1_seed0_stack2.log").read_text()
+    # One member lost its eval.json: it alone finishes, from the checkpoint the group wrote.
+    (tmp_path / "eps_d1_lam1_seed0" / "eval.json").unlink()
+    again = run_local(runs, tmp_path, stack=True)
+    assert again["eps_d1_lam1_seed0"]["updates"] == results["eps_d1_lam1_seed0"]["updates"]
+    assert again["eps_d1_lam1_seed0"]["return_mean"] == results["eps_d1_lam1_seed0"]["return_mean"]

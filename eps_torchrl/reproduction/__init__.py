@@ -4,11 +4,14 @@ from eps_torchrl.reproduction.grid import (
     LAMS,
     METHODS,
     Run,
+    Task,
     execute,
+    execute_task,
     plan,
     ready_in_order,
     run_local,
     run_on_ray,
+    tasks,
 )
 from eps_torchrl.reproduction.report import (
     figures,
@@ -20,6 +23,6 @@ from eps_torchrl.reproduction.report import (
     with_reference_explicability,
 )
 
-__all__ = ["LAMS", "METHODS", "Run", "execute", "figures", "markdown", "plan", "ready_in_order", "run_local",
-           "run_on_ray", "spearman", "summarise", "with_curve_return", "with_pit_clearance",
-           "with_reference_explicability"]
+__all__ = ["LAMS", "METHODS", "Run", "Task", "execute", "execute_task", "figures", "markdown", "plan",
+           "ready_in_order", "run_local", "run_on_ray", "spearman", "summarise", "tasks",
+           "with_curve_return", "with_pit_clearance", "with_reference_explicability"]

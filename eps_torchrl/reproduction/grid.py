@@ -105,36 +105,86 @@ def execute(run: Run, root: Path, logger: str = "csv") -> dict[str, Any]:
     done = run_dir / "eval.json"
     if not done.is_file():
         run_dir.mkdir(parents=True, exist_ok=True)
-        with (root / f"{run.name}.log").open("a") as log:
-            proc = subprocess.run(command(run, run_dir, logger), stdout=log, stderr=subprocess.STDOUT,
-                                  cwd=REPO)
-        if proc.returncode != 0:
-            raise RuntimeError(f"{run.name} failed (exit {proc.returncode}); see {root / run.name}.log")
+        _call(command(run, run_dir, logger), root / f"{run.name}.log", run.name)
     return json.loads(done.read_text())
 
 
+STACKABLE = ("eps", "eps_oracle")  # the lambda sweeps: same recipe, schedule and prerequisites
+
+
+@dataclass(frozen=True)
+class Task:
+    """Runs executed as one process: a single recipe call, or a lambda sweep stacked in one group."""
+
+    runs: tuple[Run, ...]
+
+    @property
+    def name(self) -> str:
+        r = self.runs[0]
+        return r.name if len(self.runs) == 1 else f"{r.method}_{r.domain}_seed{r.seed}_stack{len(self.runs)}"
+
+    @property
+    def needs(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(n for r in self.runs for n in r.needs))
+
+
+def tasks(runs: Sequence[Run], stack: bool = False) -> list[Task]:
+    """The grid's tasks in plan order; with ``stack`` each (method, domain, seed) sweep over lambda
+    of EPS and oracle EPS is one task, trained as a group (``recipes/stacked.py``)."""
+    groups: dict[Any, list[Run]] = {}
+    for r in runs:
+        key = (r.method, r.domain, r.seed, r.needs) if stack and r.method in STACKABLE else r.name
+        groups.setdefault(key, []).append(r)
+    return [Task(tuple(g)) for g in groups.values()]
+
+
+def execute_task(task: Task, root: Path, logger: str = "csv", bf16: bool = False) -> dict[str, dict[str, Any]]:
+    """Runs a task's unfinished runs (a group when more than one); returns every run's eval.json."""
+    pending = [r for r in task.runs if not (root / r.name / "eval.json").is_file()]
+    if len(pending) == 1 or len(task.runs) == 1:
+        return {r.name: execute(r, root, logger) for r in task.runs}
+    if pending:
+        cmd = [sys.executable, str(REPO / "recipes" / "stacked.py"), RECIPES[pending[0].method]]
+        for r in pending:
+            if any(" " in o for o in r.overrides):
+                raise ValueError(f"{r.name}: an override holds a space ({list(r.overrides)}); "
+                                 "stacked members take space-separated overrides")
+            cmd += ["--member", " ".join([*r.overrides, f"run_dir={root / r.name}", f"logger={logger}"])]
+        _call([*cmd, "--bf16"] if bf16 else cmd, root / f"{task.name}.log", task.name)
+    return {r.name: json.loads((root / r.name / "eval.json").read_text()) for r in task.runs}
+
+
+def _call(cmd: list[str], log_path: Path, name: str) -> None:
+    with log_path.open("a") as log:
+        proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{name} failed (exit {proc.returncode}); see {log_path}")
+
+
 def run_local(runs: Sequence[Run], root: Path, progress: Callable[[Run, dict], None] | None = None,
-              logger: str = "csv") -> dict[str, dict[str, Any]]:
-    """Runs the grid one run after another in this process's order (prerequisites come first)."""
+              logger: str = "csv", stack: bool = False, bf16: bool = False) -> dict[str, dict[str, Any]]:
+    """Runs the grid one task after another in this process's order (prerequisites come first)."""
     results: dict[str, dict[str, Any]] = {}
-    for run in runs:
-        results[run.name] = execute(run, root, logger)
-        if progress is not None:
-            progress(run, results[run.name])
+    for task in tasks(runs, stack):
+        found = execute_task(task, root, logger, bf16)
+        results.update(found)
+        for run in task.runs:
+            if progress is not None:
+                progress(run, found[run.name])
     return results
 
 
-def ready_in_order(runs: Sequence[Run], finished: set[str], started: set[str]) -> list[Run]:
-    """The runs not started yet whose prerequisites have all finished, in plan order."""
+def ready_in_order(runs: Sequence[Run | Task], finished: set[str], started: set[str]) -> list[Run | Task]:
+    """The runs (or tasks) not started yet whose prerequisites have all finished, in plan order."""
     return [r for r in runs if r.name not in started and all(n in finished for n in r.needs)]
 
 
 def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_cpus: int | None = None,
-               progress: Callable[[Run, dict], None] | None = None,
-               logger: str = "csv") -> dict[str, dict[str, Any]]:
-    """Runs the grid on Ray, one task (one CPU) per run, at most one task per CPU in flight.
+               progress: Callable[[Run, dict], None] | None = None, logger: str = "csv",
+               stack: bool = False, bf16: bool = False) -> dict[str, dict[str, Any]]:
+    """Runs the grid on Ray, one task (one CPU) per run or stacked group, at most one per CPU in flight.
 
-    A free CPU takes the first run in plan order whose prerequisites have finished. Handing
+    A free CPU takes the first task in plan order whose prerequisites have finished. Handing
     Ray every task at once would run all prerequisite-free runs (SAC, DRLHP, ... of every
     domain) before any EPS run, so a grid stopped after hours would hold no EPS result; in
     plan order a domain and seed's runs go before the next one's wherever their prerequisites allow.
@@ -146,22 +196,25 @@ def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_
     capacity = max(1, int(ray.cluster_resources().get("CPU", 1)))
 
     @ray.remote(num_cpus=1)
-    def task(run: Run) -> dict[str, Any]:
-        return execute(run, root, logger)
+    def remote(task: Task) -> dict[str, dict[str, Any]]:
+        return execute_task(task, root, logger, bf16)
 
+    todo = tasks(runs, stack)
     results: dict[str, dict[str, Any]] = {}
     started: set[str] = set()
-    pending: dict[Any, Run] = {}
+    pending: dict[Any, Task] = {}
     while len(results) < len(runs):
-        for run in ready_in_order(runs, set(results), started)[:capacity - len(pending)]:
-            pending[task.remote(run)] = run
-            started.add(run.name)
+        for task in ready_in_order(todo, set(results), started)[:capacity - len(pending)]:
+            pending[remote.remote(task)] = task
+            started.add(task.name)
         if not pending:
-            missing = sorted({n for r in runs if r.name not in started for n in r.needs} - set(results))
+            missing = sorted({n for t in todo if t.name not in started for n in t.needs} - set(results))
             raise RuntimeError(f"no run can start: prerequisites {missing} are not in the grid")
         ready, _ = ray.wait(list(pending), num_returns=1)
-        run = pending.pop(ready[0])
-        results[run.name] = ray.get(ready[0])
-        if progress is not None:
-            progress(run, results[run.name])
+        task = pending.pop(ready[0])
+        found = ray.get(ready[0])
+        results.update(found)
+        for run in task.runs:
+            if progress is not None:
+                progress(run, found[run.name])
     return results
