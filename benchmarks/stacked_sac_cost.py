@@ -5,15 +5,13 @@ parameters) would make the reproduction grid fast enough. Per width it times, in
 process and on the same kind of batches:
 
 - the recipe's update (TorchRL ``SACLoss`` + Adam + Polyak, one run per call), and
-- a hand-written SAC update over K stacked runs (``StackedLinear`` nets, one ``log_alpha``
-  per run; the arithmetic of ``sac_update.PlainSAC``), for each K in ``--runs``.
+- ``eps_torchrl.training.stacked_sac.StackedSACUpdater`` over K recipe updaters (the update
+  ``recipes/stacked.py`` and ``reproduce.py --stack`` train with; at K=1 it is bit for bit
+  the recipe's update), for each K in ``--runs``.
 
-It reports milliseconds per *run*-update (a stacked call's time / K). Timing only: the
-stacked update averages the losses over runs, which scales each run's gradients by 1/K
-(Adam removes most of that) and is not the recipe's update. With ``--bf16`` it also times
-each stacked update under CPU autocast to bfloat16 (fp32 weights and Adam; the matmuls in
-bf16, which CPUs with AMX or AVX512-BF16 run several times faster); timing only, its
-learning is not checked.
+It reports milliseconds per *run*-update (a stacked call's time / K). With ``--bf16`` it also
+times each stacked update under CPU autocast to bfloat16 (fp32 weights and Adam; the matmuls
+in bf16, which CPUs with AMX or AVX512-BF16 run several times faster).
 
     python benchmarks/stacked_sac_cost.py [--widths 64 256] [--runs 1 5 15] [--threads 1] [--bf16]
 """
@@ -27,53 +25,23 @@ import time
 from pathlib import Path
 
 import torch
-from sac_update import ACT, BATCH, OBS, PlainSAC, random_batches
-from torch import nn
+from sac_update import BATCH, OBS, random_batches
 
 from eps_torchrl.envs import make_navigation
-from eps_torchrl.modules.ensemble import StackedLinear
 from eps_torchrl.training import SACUpdater, make_sac_loss
+from eps_torchrl.training.stacked_sac import StackedSACUpdater
 
 
-def stacked_mlp(runs: int, i: int, o: int, width: int) -> nn.Sequential:
-    return nn.Sequential(StackedLinear(runs, i, width), nn.ReLU(), StackedLinear(runs, width, width),
-                         nn.ReLU(), StackedLinear(runs, width, o))
+def stacked_updater(runs: int, width: int, spec, bf16: bool) -> StackedSACUpdater:
+    """The library's stacked update over ``runs`` fresh recipe updaters."""
+    members = [SACUpdater(make_sac_loss(OBS, spec, hidden=(width, width))) for _ in range(runs)]
+    return StackedSACUpdater(members, bf16=bf16)
 
 
-class StackedPlainSAC(PlainSAC):
-    """``PlainSAC`` on ``[runs, batch]`` inputs: every net and ``log_alpha`` has one copy per run."""
-
-    def __init__(self, runs: int, width: int) -> None:
-        super().__init__()
-        self.actor = stacked_mlp(runs, OBS, 2 * ACT, width)
-        self.q = nn.ModuleList([stacked_mlp(runs, OBS + ACT, 1, width) for _ in range(2)])
-        self.q_target = nn.ModuleList([stacked_mlp(runs, OBS + ACT, 1, width) for _ in range(2)])
-        self.q_target.load_state_dict(self.q.state_dict())
-        self.log_alpha = nn.Parameter(torch.zeros(runs, 1))
-        params = [*self.actor.parameters(), *self.q.parameters(), self.log_alpha]
-        self.opt = torch.optim.Adam(params, lr=3e-4)
-
-
-def stacked_batches(runs: int, n: int, seed: int = 0) -> list[dict[str, torch.Tensor]]:
-    """``n`` batches of ``[runs, BATCH]`` transitions (one independent batch per run)."""
+def stacked_batches(runs: int, n: int, seed: int = 0) -> list[list]:
+    """``n`` steps of ``runs`` independent batches (one per member)."""
     per_run = [random_batches(n, seed + k) for k in range(runs)]
-    out = []
-    for i in range(n):
-        tds = [per_run[k][i] for k in range(runs)]
-        out.append({"obs": torch.stack([t["observation"] for t in tds]),
-                    "action": torch.stack([t["action"] for t in tds]),
-                    "next_obs": torch.stack([t["next", "observation"] for t in tds]),
-                    "reward": torch.stack([t["next", "reward"][:, 0] for t in tds]),
-                    "done": torch.stack([t["next", "done"][:, 0].float() for t in tds])})
-    return out
-
-
-def in_bf16(update):
-    """``update`` under CPU autocast to bfloat16."""
-    def run(batch):
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            update(batch)
-    return run
+    return [[per_run[k][i] for k in range(runs)] for i in range(n)]
 
 
 def ms_per_call(fn, batches: list, warmup: int) -> float:
@@ -106,11 +74,10 @@ def main() -> None:
         updater = SACUpdater(make_sac_loss(OBS, spec, hidden=(width, width)))
         candidates[f"recipe_w{width}"] = (updater, recipe_batches, 1)
         for runs in args.runs:
-            sac = StackedPlainSAC(runs, width)
             batches = stacked_batches(runs, n)
-            candidates[f"stacked_w{width}_k{runs}"] = (sac.update, batches, runs)
+            candidates[f"stacked_w{width}_k{runs}"] = (stacked_updater(runs, width, spec, False), batches, runs)
             if args.bf16:
-                candidates[f"stacked_w{width}_k{runs}_bf16"] = (in_bf16(StackedPlainSAC(runs, width).update),
+                candidates[f"stacked_w{width}_k{runs}_bf16"] = (stacked_updater(runs, width, spec, True),
                                                                 batches, runs)
     load_before = os.getloadavg()[0]  # other work on the machine, recorded beside the timings
     best = {k: float("inf") for k in candidates}
