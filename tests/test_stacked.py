@@ -114,7 +114,7 @@ def test_unstackable_members_are_refused_by_name() -> None:
 def test_a_group_of_one_is_the_run_alone(tmp_path: Path) -> None:
     alone = eps.train_eps(config(tmp_path / "alone", "frames=400"))
     group = RunGroup([build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)],
-                     tmp_path / "group.pt")
+                     tmp_path / "group.pt", presample=False)
     group.train()
     (member,) = group.finish()
     assert member["stacked_group"]["members"] == 1
@@ -168,3 +168,17 @@ def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
     assert result["lam"] == 1.0 and result["stacked_group"]["members"] == 2
     bad = subprocess.run([*cmd, "resume=x.pt"], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert bad.returncode == 2 and "resume='x.pt'" in bad.stderr
+
+
+def test_presampling_draws_n_full_batches_from_the_buffer_in_one_call() -> None:
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from eps_torchrl.training.group import _sample_many
+
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100), batch_size=8)
+    buffer.extend(TensorDict({"observation": torch.arange(50.0).unsqueeze(-1)}, batch_size=[50]))
+    torch.manual_seed(0)
+    drawn = _sample_many(buffer, 5)
+    assert len(drawn) == 5 and all(b.batch_size == torch.Size([8]) for b in drawn)
+    values = torch.cat([b["observation"] for b in drawn]).flatten()
+    assert ((values >= 0) & (values < 50)).all() and len(values.unique()) > 8  # not one batch repeated

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import torch
+from torchrl.data import ReplayBuffer
 from tqdm.auto import tqdm
 
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -47,12 +49,18 @@ class RunGroup:
             schedule; their own ``resume=`` is not used (the group checkpoint is).
         checkpoint: the group checkpoint file; if it exists, training resumes from it.
         bf16: the stacked update's forward in CPU bfloat16 autocast.
+        presample: draw a member's batches for all the updates after one collection in one
+            buffer call (uniform with replacement, so the same distribution as one call per
+            update, but a different random stream; one call costs a lone run's sampling
+            overhead once instead of n times). ``False`` samples as a lone run does, so a group
+            of one is that run bit for bit.
     """
 
-    def __init__(self, runs: Sequence[BuiltRun], checkpoint: str | Path, bf16: bool = False) -> None:
+    def __init__(self, runs: Sequence[BuiltRun], checkpoint: str | Path, bf16: bool = False,
+                 presample: bool = True) -> None:
         if not runs:
             raise GroupError("runs is empty; a group needs at least one run")
-        self.runs, self.checkpoint, self.bf16 = list(runs), Path(checkpoint), bf16
+        self.runs, self.checkpoint, self.bf16, self.presample = list(runs), Path(checkpoint), bf16, presample
         self.trainers = [r.trainer for r in self.runs]
         dirs = [str(t.run_dir.resolve()) for t in self.trainers]
         if len(set(dirs)) != len(dirs):
@@ -105,8 +113,13 @@ class RunGroup:
         if n <= 0:
             return [{} for _ in self.trainers]
         total = torch.zeros(len(self.trainers), len(METRIC_NAMES))
-        for _ in range(n):
-            total += self.stacked([t.buffer.sample() for t in self.trainers])
+        if self.presample:
+            drawn = [_sample_many(t.buffer, n) for t in self.trainers]
+            for i in range(n):
+                total += self.stacked([d[i] for d in drawn])
+        else:
+            for _ in range(n):
+                total += self.stacked([t.buffer.sample() for t in self.trainers])
         for t in self.trainers:
             t.updates += n
         return [update_metrics(row) for row in total / n]
@@ -144,3 +157,11 @@ class RunGroup:
             atomic_write(run.trainer.run_dir / "eval.json", lambda f, text=text: f.write(text))
             results.append(result)
         return results
+
+
+def _sample_many(buffer: ReplayBuffer, n: int) -> tuple:
+    """``n`` batches of the buffer's batch size from one ``sample`` call (its reward transform
+    runs once on all of them)."""
+    with warnings.catch_warnings():  # asking for n batch sizes at once is the point here
+        warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
+        return buffer.sample(n * buffer.batch_size).split(buffer.batch_size)
