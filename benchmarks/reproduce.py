@@ -9,6 +9,7 @@ loses at most the runs in flight since their last checkpoint. Writes ``<out>/tab
     python benchmarks/reproduce.py --address auto                    # on a running Ray cluster
     python benchmarks/reproduce.py --domains d1 --seeds 0 --lams 0 1 --frames 6000 --local
     python benchmarks/reproduce.py --stack --bf16    # each lambda sweep of EPS as one stacked group
+    python benchmarks/reproduce.py --stack --stack-seeds --bf16   # and each domain's seeds of the rest
 """
 
 from __future__ import annotations
@@ -53,7 +54,10 @@ def main() -> None:
     ap.add_argument("--stack", action="store_true",
                     help="train each (method, domain, seed) lambda sweep of EPS and oracle EPS as one "
                          "stacked group (recipes/stacked.py): one process, one batched SAC update")
-    ap.add_argument("--bf16", action="store_true", help="with --stack: the stacked update in bf16 autocast")
+    ap.add_argument("--stack-seeds", action="store_true",
+                    help="train each domain's seeds of SAC, the expected policy, DRLHP and unbiased EPS "
+                         "as one stacked group")
+    ap.add_argument("--bf16", action="store_true", help="the stacked groups' update in bf16 autocast")
     args = ap.parse_args()
     root = args.out / "runs"
     root.mkdir(parents=True, exist_ok=True)
@@ -70,17 +74,18 @@ def main() -> None:
         bar.set_postfix_str(f"{run.name}: return {result['return_mean']:.1f}")
 
     if args.local:
-        results = run_local(runs, root, progress, stack=args.stack, bf16=args.bf16)
+        results = run_local(runs, root, progress, stack=args.stack, bf16=args.bf16,
+                            stack_seeds=args.stack_seeds)
     else:
         results = run_on_ray(runs, root, address=args.address, num_cpus=args.num_cpus, progress=progress,
-                             stack=args.stack, bf16=args.bf16)
+                             stack=args.stack, bf16=args.bf16, stack_seeds=args.stack_seeds)
     bar.close()
     results = with_pit_clearance(runs, with_reference_explicability(runs, results, root), root)
     results = with_curve_return(runs, results, {r.name: root / r.name for r in runs})
     summary = summarise(runs, results)
     summary["grid"] = {"methods": args.methods, "domains": args.domains, "lams": args.lams,
                        "seeds": args.seeds, "frames": args.frames, "eps_overrides": args.eps_overrides,
-                       "stack": args.stack, "bf16": args.bf16,
+                       "stack": args.stack, "stack_seeds": args.stack_seeds, "bf16": args.bf16,
                        "runs": len(runs),
                        "finished_before": already,
                        "wall_seconds_this_call": round(time.perf_counter() - start, 1)}

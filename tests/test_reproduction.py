@@ -185,6 +185,14 @@ def test_stacking_makes_each_lambda_sweep_one_task() -> None:
     assert grouped[2].needs == ("sac_d1_seed0", "expected_d1_seed0")
     assert sorted(r.name for t in grouped for r in t.runs) == sorted(r.name for r in runs)
     assert [len(t.runs) for t in tasks(runs)] == [1] * len(runs)
+    by_seed = tasks(runs, stack=True, stack_seeds=True)
+    assert [t.name for t in by_seed] == [
+        "sac_d1_seed0+1_stack2", "expected_d1_seed0+1_stack2", "eps_d1_seed0_stack3",
+        "eps_oracle_d1_seed0_stack3", "eps_d1_seed1_stack3", "eps_oracle_d1_seed1_stack3"]
+    # Seed 1's EPS sweeps can start once the seed-stacked SAC and expected tasks have finished.
+    finished = {r.name for t in by_seed[:2] for r in t.runs}
+    ready = ready_in_order(by_seed, finished, {t.name for t in by_seed[:2]})
+    assert [t.name for t in ready] == [t.name for t in by_seed[2:]]
 
 
 def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path: Path) -> None:
@@ -201,3 +209,12 @@ def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path
     again = run_local(runs, tmp_path, stack=True)
     assert again["eps_d1_lam1_seed0"]["updates"] == results["eps_d1_lam1_seed0"]["updates"]
     assert again["eps_d1_lam1_seed0"]["return_mean"] == results["eps_d1_lam1_seed0"]["return_mean"]
+
+
+def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -> None:
+    runs = plan(["sac"], ["d1"], [1.0], [0, 1], root=tmp_path, extra=TINY)
+    results = run_local(runs, tmp_path, stack_seeds=True)
+    assert [results[f"sac_d1_seed{s}"]["seed"] for s in (0, 1)] == [0, 1]
+    assert all(r["stacked_group"]["members"] == 2 and "explicability" in r for r in results.values())
+    assert results["sac_d1_seed0"]["return_mean"] != results["sac_d1_seed1"]["return_mean"]
+    assert (tmp_path / "sac_d1_seed0+1_stack2.log").is_file()

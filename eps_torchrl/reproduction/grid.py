@@ -110,30 +110,38 @@ def execute(run: Run, root: Path, logger: str = "csv") -> dict[str, Any]:
 
 
 STACKABLE = ("eps", "eps_oracle")  # the lambda sweeps: same recipe, schedule and prerequisites
+SEED_STACKABLE = ("sac", "expected", "drlhp", "eps_unbiased")  # one run per seed: stack the seeds
 
 
 @dataclass(frozen=True)
 class Task:
-    """Runs executed as one process: a single recipe call, or a lambda sweep stacked in one group."""
+    """Runs executed as one process: a single recipe call, or runs stacked in one group."""
 
     runs: tuple[Run, ...]
 
     @property
     def name(self) -> str:
         r = self.runs[0]
-        return r.name if len(self.runs) == 1 else f"{r.method}_{r.domain}_seed{r.seed}_stack{len(self.runs)}"
+        seeds = "+".join(str(s) for s in dict.fromkeys(run.seed for run in self.runs))
+        return r.name if len(self.runs) == 1 else f"{r.method}_{r.domain}_seed{seeds}_stack{len(self.runs)}"
 
     @property
     def needs(self) -> tuple[str, ...]:
         return tuple(dict.fromkeys(n for r in self.runs for n in r.needs))
 
 
-def tasks(runs: Sequence[Run], stack: bool = False) -> list[Task]:
-    """The grid's tasks in plan order; with ``stack`` each (method, domain, seed) sweep over lambda
-    of EPS and oracle EPS is one task, trained as a group (``recipes/stacked.py``)."""
+def tasks(runs: Sequence[Run], stack: bool = False, stack_seeds: bool = False) -> list[Task]:
+    """The grid's tasks in plan order (a task sits where its first run is); with ``stack`` each
+    (method, domain, seed) sweep over lambda of EPS and oracle EPS is one task, with
+    ``stack_seeds`` each domain's seeds of SAC, the expected policy, DRLHP and unbiased EPS;
+    a task of several runs trains as one group (``recipes/stacked.py``)."""
     groups: dict[Any, list[Run]] = {}
     for r in runs:
-        key = (r.method, r.domain, r.seed, r.needs) if stack and r.method in STACKABLE else r.name
+        key: Any = r.name
+        if stack and r.method in STACKABLE:
+            key = (r.method, r.domain, r.seed, r.needs)
+        elif stack_seeds and r.method in SEED_STACKABLE:
+            key = (r.method, r.domain)
         groups.setdefault(key, []).append(r)
     return [Task(tuple(g)) for g in groups.values()]
 
@@ -162,10 +170,11 @@ def _call(cmd: list[str], log_path: Path, name: str) -> None:
 
 
 def run_local(runs: Sequence[Run], root: Path, progress: Callable[[Run, dict], None] | None = None,
-              logger: str = "csv", stack: bool = False, bf16: bool = False) -> dict[str, dict[str, Any]]:
+              logger: str = "csv", stack: bool = False, bf16: bool = False,
+              stack_seeds: bool = False) -> dict[str, dict[str, Any]]:
     """Runs the grid one task after another in this process's order (prerequisites come first)."""
     results: dict[str, dict[str, Any]] = {}
-    for task in tasks(runs, stack):
+    for task in tasks(runs, stack, stack_seeds):
         found = execute_task(task, root, logger, bf16)
         results.update(found)
         for run in task.runs:
@@ -181,7 +190,7 @@ def ready_in_order(runs: Sequence[Run | Task], finished: set[str], started: set[
 
 def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_cpus: int | None = None,
                progress: Callable[[Run, dict], None] | None = None, logger: str = "csv",
-               stack: bool = False, bf16: bool = False) -> dict[str, dict[str, Any]]:
+               stack: bool = False, bf16: bool = False, stack_seeds: bool = False) -> dict[str, dict[str, Any]]:
     """Runs the grid on Ray, one task (one CPU) per run or stacked group, at most one per CPU in flight.
 
     A free CPU takes the first task in plan order whose prerequisites have finished. Handing
@@ -199,7 +208,7 @@ def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_
     def remote(task: Task) -> dict[str, dict[str, Any]]:
         return execute_task(task, root, logger, bf16)
 
-    todo = tasks(runs, stack)
+    todo = tasks(runs, stack, stack_seeds)
     results: dict[str, dict[str, Any]] = {}
     started: set[str] = set()
     pending: dict[Any, Task] = {}
