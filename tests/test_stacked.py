@@ -182,3 +182,17 @@ def test_presampling_draws_n_full_batches_from_the_buffer_in_one_call() -> None:
     assert len(drawn) == 5 and all(b.batch_size == torch.Size([8]) for b in drawn)
     values = torch.cat([b["observation"] for b in drawn]).flatten()
     assert ((values >= 0) & (values < 50)).all() and len(values.unique()) > 8  # not one batch repeated
+
+
+def test_a_sac_group_logs_each_member_to_its_own_wandb_run(tmp_path: Path) -> None:
+    """W&B finishes a process's run when another starts unless told not to: each member keeps its own."""
+    sac_tiny = [o for o in TINY if not o.startswith("preferences.")]
+    cmd = [sys.executable, str(REPO / "recipes" / "stacked.py"), "sac",
+           "--member", f"seed=0 run_dir={tmp_path / 's0'}", "--member", f"seed=1 run_dir={tmp_path / 's1'}",
+           "--", *sac_tiny, "frames=400", "logger=wandb"]
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    for seed in (0, 1):
+        assert json.loads((tmp_path / f"s{seed}" / "eval.json").read_text())["seed"] == seed
+        (run,) = (tmp_path / f"s{seed}" / "wandb").glob("offline-run-*")
+        assert list(run.glob("*.wandb"))

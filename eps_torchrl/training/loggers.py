@@ -37,9 +37,11 @@ def make_logger(
     if mode not in WANDB_MODES:
         raise ValueError(f"logger.mode={mode!r} is not allowed; allowed: {list(WANDB_MODES)}")
     # mode= (not offline=True): offline=True sets a process-wide env variable (TORCHRL_NOTES).
+    # reinit="create_new": several runs in one process (a stacked group) each keep their own
+    # W&B run; by default a second wandb.init finishes the first.
     logger = WandbLogger(exp_name=exp_name, save_dir=str(run_dir), project=project, mode=mode,
                          id=run_id, resume="allow" if run_id else None, config=config,
-                         log_env_packages=False)
+                         log_env_packages=False, reinit="create_new")
     return logger
 
 
