@@ -69,6 +69,9 @@ def main(argv: list[str] | None = None) -> int:
             if c.resume:
                 raise ConfigError(f"resume={c.resume!r}: a group resumes from its --checkpoint; "
                                   "leave resume unset")
+            if str(c.get("human", {}).get("kind", "")).startswith("web"):
+                raise ConfigError(f"human={c.human.kind!r} in a stacked group: every member would wait "
+                                  "for people in turn; allowed: synthetic humans (run web labelling alone)")
         runs = [BUILDERS[args.recipe](c) for c in cfgs]  # each seeds, then builds its nets
         group = RunGroup(runs, args.checkpoint or default_checkpoint(cfgs), bf16=args.bf16)
         group.train()

@@ -168,6 +168,8 @@ def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
     assert result["lam"] == 1.0 and result["stacked_group"]["members"] == 2
     bad = subprocess.run([*cmd, "resume=x.pt"], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert bad.returncode == 2 and "resume='x.pt'" in bad.stderr
+    web = subprocess.run([*cmd, "human=web"], capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert web.returncode == 2 and "human='web' in a stacked group" in web.stderr
 
 
 def test_presampling_draws_n_full_batches_from_the_buffer_in_one_call() -> None:
