@@ -23,7 +23,9 @@ from pathlib import Path
 from drlhp import TASK_WEIGHT as DRLHP_WEIGHT
 from eps_sac import TASK_WEIGHT as EPS_WEIGHT
 from hydra import compose, initialize_config_dir
+from hydra.errors import HydraException
 from omegaconf import DictConfig
+from omegaconf.errors import OmegaConfBaseException
 from sac import build_sac_run
 
 from eps_torchrl.training.checkpoint import CheckpointError
@@ -76,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         group = RunGroup(runs, args.checkpoint or default_checkpoint(cfgs), bf16=args.bf16)
         group.train()
         results = group.finish()
-    except (ConfigError, CheckpointError, GroupError, StackedSACError) as err:
+    except (ConfigError, CheckpointError, GroupError, StackedSACError, HydraException,
+            OmegaConfBaseException) as err:  # hydra: an unknown key or a bad override
         print(f"error: {err}", file=sys.stderr)
         return 2
     for cfg, result in zip(cfgs, results, strict=True):

@@ -170,6 +170,8 @@ def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
     assert bad.returncode == 2 and "resume='x.pt'" in bad.stderr
     web = subprocess.run([*cmd, "human=web"], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert web.returncode == 2 and "human='web' in a stacked group" in web.stderr
+    typo = subprocess.run([*cmd, "lamda=2"], capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert typo.returncode == 2 and "lamda" in typo.stderr and "Traceback" not in typo.stderr
 
 
 def test_presampling_draws_n_full_batches_from_the_buffer_in_one_call() -> None:
