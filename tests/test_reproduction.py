@@ -25,6 +25,7 @@ from eps_torchrl.reproduction import (
     with_pit_clearance,
     with_reference_explicability,
 )
+from eps_torchrl.training.checkpoint import load_checkpoint
 
 TINY = ("frames=400", "collect.frames_per_batch=100", "collect.num_envs=4", "collect.init_random_frames=200",
         "sac.hidden=[32,32]", "sac.batch_size=32", "sac.buffer_size=2000", "eval.episodes=8",
@@ -209,6 +210,20 @@ def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path
     again = run_local(runs, tmp_path, stack=True)
     assert again["eps_d1_lam1_seed0"]["updates"] == results["eps_d1_lam1_seed0"]["updates"]
     assert again["eps_d1_lam1_seed0"]["return_mean"] == results["eps_d1_lam1_seed0"]["return_mean"]
+    assert "stacked_group" not in again["eps_d1_lam1_seed0"]  # finished alone
+
+
+def test_a_stopped_stacked_group_in_the_grid_resumes_from_its_group_checkpoint(tmp_path: Path) -> None:
+    short = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=(*TINY, "frames=200"))
+    run_local(short, tmp_path, stack=True)  # stands for a grid stopped at 200 frames
+    for name in ("eps_d1_lam0_seed0", "eps_d1_lam1_seed0"):
+        (tmp_path / name / "eval.json").unlink()
+    runs = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=TINY)
+    results = run_local(runs, tmp_path, stack=True)
+    for name in ("eps_d1_lam0_seed0", "eps_d1_lam1_seed0"):
+        assert results[name]["frames"] == 400 and results[name]["stacked_group"]["members"] == 2
+    state = load_checkpoint(tmp_path / "eps_d1_seed0_stack2.pt")
+    assert [m["frames"] for m in state["members"]] == [400, 400]
 
 
 def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -> None:

@@ -147,12 +147,23 @@ def tasks(runs: Sequence[Run], stack: bool = False, stack_seeds: bool = False) -
 
 
 def execute_task(task: Task, root: Path, logger: str = "csv", bf16: bool = False) -> dict[str, dict[str, Any]]:
-    """Runs a task's unfinished runs (a group when more than one); returns every run's eval.json."""
+    """Runs a task's unfinished runs (a group when more than one); returns every run's eval.json.
+
+    A stopped group resumes from its group checkpoint. Without one, an unfinished run that has
+    its own checkpoint (a lone run stopped half-way, or a group stopped while writing its
+    members' outputs) finishes alone from it; the others train as a new group.
+    """
     pending = [r for r in task.runs if not (root / r.name / "eval.json").is_file()]
-    if len(pending) == 1 or len(task.runs) == 1:
-        return {r.name: execute(r, root, logger) for r in task.runs}
-    if pending:
-        cmd = [sys.executable, str(REPO / "recipes" / "stacked.py"), RECIPES[pending[0].method]]
+    group_checkpoint = root / f"{Task(tuple(pending)).name}.pt" if pending else root / "none"
+    if not group_checkpoint.is_file():
+        for r in [r for r in pending if (root / r.name / "checkpoints" / "last.pt").is_file()]:
+            execute(r, root, logger)
+            pending.remove(r)
+    if len(pending) == 1:
+        execute(pending[0], root, logger)
+    elif pending:
+        cmd = [sys.executable, str(REPO / "recipes" / "stacked.py"), RECIPES[pending[0].method],
+               "--checkpoint", str(group_checkpoint)]
         for r in pending:
             if any(" " in o for o in r.overrides):
                 raise ValueError(f"{r.name}: an override holds a space ({list(r.overrides)}); "
