@@ -197,25 +197,15 @@ def test_stacking_makes_each_lambda_sweep_one_task() -> None:
 
 
 def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path: Path) -> None:
-    runs = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=TINY)
-    results = run_local(runs, tmp_path, stack=True)
-    assert set(results) == {r.name for r in runs}
+    short = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=(*TINY, "frames=200"))
+    results = run_local(short, tmp_path, stack=True)
+    assert set(results) == {r.name for r in short}
     for name in ("eps_d1_lam0_seed0", "eps_d1_lam1_seed0"):
         assert results[name]["stacked_group"]["members"] == 2
-        assert results[name]["frames"] == 400 and "win_rate_vs_sac" in results[name]
+        assert results[name]["frames"] == 200 and "win_rate_vs_sac" in results[name]
     assert results["eps_d1_lam0_seed0"]["lam"] == 0.0 and results["eps_d1_lam1_seed0"]["lam"] == 1.0
     assert "eps d1 lam 1.0 seed 0" in (tmp_path / "eps_d1_seed0_stack2.log").read_text()
-    # One member lost its eval.json: it alone finishes, from the checkpoint the group wrote.
-    (tmp_path / "eps_d1_lam1_seed0" / "eval.json").unlink()
-    again = run_local(runs, tmp_path, stack=True)
-    assert again["eps_d1_lam1_seed0"]["updates"] == results["eps_d1_lam1_seed0"]["updates"]
-    assert again["eps_d1_lam1_seed0"]["return_mean"] == results["eps_d1_lam1_seed0"]["return_mean"]
-    assert "stacked_group" not in again["eps_d1_lam1_seed0"]  # finished alone
-
-
-def test_a_stopped_stacked_group_in_the_grid_resumes_from_its_group_checkpoint(tmp_path: Path) -> None:
-    short = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=(*TINY, "frames=200"))
-    run_local(short, tmp_path, stack=True)  # stands for a grid stopped at 200 frames
+    # As if stopped at 200 of 400 frames: the group resumes from its group checkpoint.
     for name in ("eps_d1_lam0_seed0", "eps_d1_lam1_seed0"):
         (tmp_path / name / "eval.json").unlink()
     runs = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=TINY)
@@ -224,6 +214,12 @@ def test_a_stopped_stacked_group_in_the_grid_resumes_from_its_group_checkpoint(t
         assert results[name]["frames"] == 400 and results[name]["stacked_group"]["members"] == 2
     state = load_checkpoint(tmp_path / "eps_d1_seed0_stack2.pt")
     assert [m["frames"] for m in state["members"]] == [400, 400]
+    # One member lost its eval.json: it alone finishes, from the checkpoint the group wrote.
+    (tmp_path / "eps_d1_lam1_seed0" / "eval.json").unlink()
+    again = run_local(runs, tmp_path, stack=True)
+    assert again["eps_d1_lam1_seed0"]["updates"] == results["eps_d1_lam1_seed0"]["updates"]
+    assert again["eps_d1_lam1_seed0"]["return_mean"] == results["eps_d1_lam1_seed0"]["return_mean"]
+    assert "stacked_group" not in again["eps_d1_lam1_seed0"]  # finished alone
 
 
 def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -> None:
