@@ -59,8 +59,13 @@ def main() -> None:
           f"alone: {alone_mean / per_run:.2f}x; arrived {result['arrived']}")
     for p in pairs:
         g, a = p["group"], p["alone"]
-        print(f"  lam {g['lam']}: return {g['return_mean']:.1f} (alone {a['return_mean']:.1f}), "
-              f"explicability {g['explicability']:.1f} (alone {a['explicability']:.1f})")
+        print(f"  seed {g['seed']} lam {g['lam']}: return {g['return_mean']:.1f} "
+              f"(alone {a['return_mean']:.1f}), explicability {_num(g['explicability'])} "
+              f"(alone {_num(a['explicability'])})")
+
+
+def _num(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
 
 
 if __name__ == "__main__":
