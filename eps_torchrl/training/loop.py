@@ -99,7 +99,7 @@ class OffPolicyTrainer:
     # ------------------------------------------------------------------ main loop
     def train(self) -> list[dict[str, float]]:
         """Trains to ``settings.frames``; returns the evaluation history (learning curve)."""
-        bar = self.progress_bar()
+        bar = self._progress_bar()
         start = time.perf_counter() - self.wall_seconds
         for batch in self.collector if not self.done else ():
             metrics = self.absorb(batch)
@@ -122,10 +122,6 @@ class OffPolicyTrainer:
     @property
     def done(self) -> bool:
         return self.frames >= self.settings.frames
-
-    def progress_bar(self) -> tqdm:
-        return tqdm(total=self.settings.frames, initial=self.frames, desc="frames", unit="f",
-                    dynamic_ncols=True, mininterval=2.0)
 
     def absorb(self, batch: TensorDictBase) -> dict[str, float]:
         """Counts, stores and runs the hooks on a collected batch; returns their metrics."""
@@ -157,6 +153,10 @@ class OffPolicyTrainer:
             self._next_ckpt += self.settings.checkpoint_every
             return True
         return False
+
+    def _progress_bar(self) -> tqdm:
+        return tqdm(total=self.settings.frames, initial=self.frames, desc="frames", unit="f",
+                    dynamic_ncols=True, mininterval=2.0)
 
     def _update(self, n: int) -> dict[str, float]:
         if n <= 0:
