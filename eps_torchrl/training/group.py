@@ -143,6 +143,7 @@ class RunGroup:
                                   f"{state.get('run_dirs')} but this group has {ours}")
         for run, member in zip(self.runs, state["members"], strict=True):
             run.trainer.resume(member, must_match=run.must_match)
+        # every member saved the same process-wide generator; set it once more after all loads
         torch.set_rng_state(state["members"][-1]["torch_rng"])
 
     # ------------------------------------------------------------------ outputs

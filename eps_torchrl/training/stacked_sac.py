@@ -8,7 +8,8 @@ step over the stacked tensors (Adam is per element, so this equals K separate Ad
 Hand-written because TorchRL's ``SACLoss`` has no member dimension, and vmapping it fails here
 (torch 2.13 / torchrl 0.14: its own inner vmap over the twin critics trips a functorch level
 assertion, and TanhNormal's in-place noise refuses per-member randomness). The distribution
-(``TanhNormal``) and the scale mapping (``NormalParamExtractor``) are TorchRL's own modules.
+and the scale mapping are the library's own (TorchRL's ``TanhNormal``, tensordict's
+``NormalParamExtractor``); only the batched matmuls and the loss arithmetic are written here.
 """
 
 from __future__ import annotations
