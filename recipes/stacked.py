@@ -1,7 +1,7 @@
 """Several runs of one recipe in one process, their SAC updates stacked (seeds or lambdas at once).
 
     python recipes/stacked.py eps_sac --member lam=0 --member lam=1 --member lam=3 -- domain=d1 seed=0
-    python recipes/stacked.py sac --member seed=0 --member seed=1 --member seed=2 -- domain=d3 --bf16
+    python recipes/stacked.py sac --bf16 --member seed=0 --member seed=1 --member seed=2 -- domain=d3
 
 Each ``--member`` holds that run's overrides (space-separated); the overrides after ``--`` go to
 every member. Each member writes the outputs its recipe writes alone, in its own ``run_dir``
