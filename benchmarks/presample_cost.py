@@ -21,7 +21,7 @@ from hydra import compose, initialize_config_dir
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training.config import register_schema, validate
-from eps_torchrl.training.group import _sample_many
+from eps_torchrl.training.group import sample_batches
 from eps_torchrl.training.preference_setup import build_preference_parts
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -50,7 +50,7 @@ def main() -> None:
             parts.buffer.sample()
         one_by_one = min(one_by_one, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        _sample_many(parts.buffer, n)
+        sample_batches(parts.buffer, n)
         one_call = min(one_call, time.perf_counter() - t0)
     result = {"updates": n, "batch": parts.buffer.batch_size, "buffer_steps": len(parts.buffer),
               "ms_per_batch": {"one_call_per_update": round(one_by_one / n * 1e3, 3),

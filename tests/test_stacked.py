@@ -177,12 +177,12 @@ def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
 def test_presampling_draws_n_full_batches_from_the_buffer_in_one_call() -> None:
     from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-    from eps_torchrl.training.group import _sample_many
+    from eps_torchrl.training.group import sample_batches
 
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100), batch_size=8)
     buffer.extend(TensorDict({"observation": torch.arange(50.0).unsqueeze(-1)}, batch_size=[50]))
     torch.manual_seed(0)
-    drawn = _sample_many(buffer, 5)
+    drawn = sample_batches(buffer, 5)
     assert len(drawn) == 5 and all(b.batch_size == torch.Size([8]) for b in drawn)
     values = torch.cat([b["observation"] for b in drawn]).flatten()
     assert ((values >= 0) & (values < 50)).all() and len(values.unique()) > 8  # not one batch repeated

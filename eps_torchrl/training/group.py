@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 from tqdm.auto import tqdm
 
@@ -114,7 +115,7 @@ class RunGroup:
             return [{} for _ in self.trainers]
         total = torch.zeros(len(self.trainers), len(METRIC_NAMES))
         if self.presample:
-            drawn = [_sample_many(t.buffer, n) for t in self.trainers]
+            drawn = [sample_batches(t.buffer, n) for t in self.trainers]
             for i in range(n):
                 total += self.stacked([d[i] for d in drawn])
         else:
@@ -150,7 +151,8 @@ class RunGroup:
     def finish(self) -> list[dict[str, Any]]:
         """Closes every member and writes its outputs; eval.json records the group it trained in."""
         results = []
-        group = {"members": len(self.runs), "bf16": self.bf16, "checkpoint": str(self.checkpoint)}
+        group = {"members": len(self.runs), "bf16": self.bf16, "presample": self.presample,
+                 "checkpoint": str(self.checkpoint)}
         for run in self.runs:
             run.close()
             result = {**run.finish(), "stacked_group": group}
@@ -160,7 +162,7 @@ class RunGroup:
         return results
 
 
-def _sample_many(buffer: ReplayBuffer, n: int) -> tuple:
+def sample_batches(buffer: ReplayBuffer, n: int) -> tuple[TensorDictBase, ...]:
     """``n`` batches of the buffer's batch size from one ``sample`` call (its reward transform
     runs once on all of them)."""
     with warnings.catch_warnings():  # asking for n batch sizes at once is the point here
