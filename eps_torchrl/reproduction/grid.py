@@ -154,7 +154,9 @@ def execute_task(task: Task, root: Path, logger: str = "csv", bf16: bool = False
     members' outputs) finishes alone from it; the others train as a new group.
     """
     pending = [r for r in task.runs if not (root / r.name / "eval.json").is_file()]
-    group_checkpoint = root / f"{Task(tuple(pending)).name}.pt" if pending else root / "none"
+    if not pending:
+        return _results(task, root)
+    group_checkpoint = root / f"{Task(tuple(pending)).name}.pt"
     if not group_checkpoint.is_file():
         for r in [r for r in pending if (root / r.name / "checkpoints" / "last.pt").is_file()]:
             execute(r, root, logger)
@@ -170,6 +172,10 @@ def execute_task(task: Task, root: Path, logger: str = "csv", bf16: bool = False
                                  "stacked members take space-separated overrides")
             cmd += ["--member", " ".join([*r.overrides, f"run_dir={root / r.name}", f"logger={logger}"])]
         _call([*cmd, "--bf16"] if bf16 else cmd, root / f"{task.name}.log", task.name)
+    return _results(task, root)
+
+
+def _results(task: Task, root: Path) -> dict[str, dict[str, Any]]:
     return {r.name: json.loads((root / r.name / "eval.json").read_text()) for r in task.runs}
 
 
