@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
+from test_eps_recipe import TINY, config, eps  # the EPS recipe's tiny budget and config
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
@@ -19,20 +19,7 @@ from eps_torchrl.training.checkpoint import load_checkpoint
 from eps_torchrl.training.group import GroupError, RunGroup
 from eps_torchrl.training.preference_run import build_preference_run
 from eps_torchrl.training.stacked_sac import StackedSACError, StackedSACUpdater
-from tests.helpers import REPO, load_recipe
-
-eps = load_recipe("eps_sac")
-TINY = ["frames=600", "collect.frames_per_batch=100", "collect.num_envs=4",
-        "collect.init_random_frames=200", "sac.hidden=[32,32]", "sac.batch_size=32",
-        "sac.buffer_size=2000", "eval.episodes=8", "eval.every=200", "checkpoint_every=200",
-        "preferences.start_after=200", "preferences.query_every=200", "preferences.queries=40",
-        "preferences.pairs_per_query=20", "preferences.candidates=40", "preferences.segment_length=5",
-        "preferences.dynamics_steps=5", "preferences.reward_epochs=2", "logger=none"]
-
-
-def config(run_dir: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        return compose("eps_sac", overrides=[*TINY, f"run_dir={run_dir}", *overrides])
+from tests.helpers import REPO
 
 
 def updater(seed: int, hidden: tuple[int, ...] = (32, 32)) -> SACUpdater:
