@@ -11,9 +11,10 @@ process and on the same kind of batches:
 
 It reports milliseconds per *run*-update (a stacked call's time / K). With ``--bf16`` it also
 times each stacked update under CPU autocast to bfloat16 (fp32 weights and Adam; the matmuls
-in bf16, which CPUs with AMX or AVX512-BF16 run several times faster).
+in bf16, which CPUs with AMX or AVX512-BF16 run several times faster). With ``--fused`` it
+also times each stacked update with PyTorch's fused Adam (what ``RunGroup`` trains with).
 
-    python benchmarks/stacked_sac_cost.py [--widths 64 256] [--runs 1 5 15] [--threads 1] [--bf16]
+    python benchmarks/stacked_sac_cost.py [--widths 64 256] [--runs 1 5 15] [--threads 1] [--bf16] [--fused]
 """
 
 from __future__ import annotations
@@ -32,10 +33,10 @@ from eps_torchrl.training import SACUpdater, make_sac_loss
 from eps_torchrl.training.stacked_sac import StackedSACUpdater
 
 
-def stacked_updater(runs: int, width: int, spec, bf16: bool) -> StackedSACUpdater:
+def stacked_updater(runs: int, width: int, spec, bf16: bool, fused: bool = False) -> StackedSACUpdater:
     """The library's stacked update over ``runs`` fresh recipe updaters."""
     members = [SACUpdater(make_sac_loss(OBS, spec, hidden=(width, width))) for _ in range(runs)]
-    return StackedSACUpdater(members, bf16=bf16)
+    return StackedSACUpdater(members, bf16=bf16, fused_adam=fused)
 
 
 def stacked_batches(runs: int, n: int, seed: int = 0) -> list[list]:
@@ -62,6 +63,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds; best of each kept")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--bf16", action="store_true", help="also time the stacked updates in bf16 autocast")
+    ap.add_argument("--fused", action="store_true", help="also time the stacked updates with fused Adam")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/stacked_sac_cost.json"))
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -75,10 +77,10 @@ def main() -> None:
         candidates[f"recipe_w{width}"] = (updater, recipe_batches, 1)
         for runs in args.runs:
             batches = stacked_batches(runs, n)
-            candidates[f"stacked_w{width}_k{runs}"] = (stacked_updater(runs, width, spec, False), batches, runs)
-            if args.bf16:
-                candidates[f"stacked_w{width}_k{runs}_bf16"] = (stacked_updater(runs, width, spec, True),
-                                                                batches, runs)
+            for bf16 in (False, True) if args.bf16 else (False,):
+                for fused in (False, True) if args.fused else (False,):
+                    name = f"stacked_w{width}_k{runs}" + "_bf16" * bf16 + "_fused" * fused
+                    candidates[name] = (stacked_updater(runs, width, spec, bf16, fused), batches, runs)
     load_before = os.getloadavg()[0]  # other work on the machine, recorded beside the timings
     best = {k: float("inf") for k in candidates}
     for _ in range(args.rounds):  # alternate so machine noise hits every candidate alike
@@ -86,7 +88,7 @@ def main() -> None:
             best[name] = min(best[name], ms_per_call(fn, data, args.warmup) / runs)
     reference = f"recipe_w{max(args.widths)}"
     result = {
-        "threads": args.threads, "batch": BATCH, "bf16": args.bf16,
+        "threads": args.threads, "batch": BATCH, "bf16": args.bf16, "fused": args.fused,
         "load_average_1min": {"before": round(load_before, 2), "after": round(os.getloadavg()[0], 2)},
         "widths": args.widths, "runs": args.runs,
         "ms_per_run_update": {k: round(v, 3) for k, v in best.items()},

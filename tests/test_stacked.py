@@ -61,6 +61,21 @@ def test_one_member_is_the_recipe_update_bit_for_bit() -> None:
         assert torch.equal(adam_a[i]["step"], adam_b[i]["step"])
 
 
+def test_fused_adam_tracks_the_recipe_update_to_rounding() -> None:
+    alone, member = updater(0), updater(0)
+    stacked = StackedSACUpdater([member], fused_adam=True)
+    assert stacked.optimizer.defaults["fused"] is True
+    for i in range(4):
+        torch.manual_seed(100 + i)
+        expected = alone(batch(i))
+        torch.manual_seed(100 + i)
+        torch.testing.assert_close(stacked([batch(i)])[0], expected, rtol=1e-4, atol=1e-5)
+    stacked.write_back(0, member)
+    ours, theirs = alone.loss.state_dict(), member.loss.state_dict()
+    for name in ours:
+        torch.testing.assert_close(theirs[name], ours[name], rtol=1e-4, atol=1e-6)
+
+
 def test_a_member_does_not_feel_another_members_batch() -> None:
     def member0_after(second_batch: int) -> torch.Tensor:
         stacked = StackedSACUpdater([updater(0), updater(1)])
@@ -101,7 +116,7 @@ def test_unstackable_members_are_refused_by_name() -> None:
 def test_a_group_of_one_is_the_run_alone(tmp_path: Path) -> None:
     alone = eps.train_eps(config(tmp_path / "alone", "frames=400"))
     group = RunGroup([build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)],
-                     tmp_path / "group.pt", presample=False)
+                     tmp_path / "group.pt", presample=False, fused_adam=False)
     group.train()
     (member,) = group.finish()
     assert member["stacked_group"]["members"] == 1

@@ -53,15 +53,18 @@ class RunGroup:
         presample: draw a member's batches for all the updates after one collection in one
             buffer call (uniform with replacement, so the same distribution as one call per
             update, but a different random stream; one call costs a lone run's sampling
-            overhead once instead of n times). ``False`` samples as a lone run does, so a group
-            of one is that run bit for bit.
+            overhead once instead of n times). ``False`` samples as a lone run does.
+        fused_adam: the stacked step's Adam as PyTorch's fused kernel (cheaper, last-bit
+            rounding differs). With ``presample=False`` and ``fused_adam=False`` a group of one
+            is its run alone bit for bit.
     """
 
     def __init__(self, runs: Sequence[BuiltRun], checkpoint: str | Path, bf16: bool = False,
-                 presample: bool = True) -> None:
+                 presample: bool = True, fused_adam: bool = True) -> None:
         if not runs:
             raise GroupError("runs is empty; a group needs at least one run")
         self.runs, self.checkpoint, self.bf16, self.presample = list(runs), Path(checkpoint), bf16, presample
+        self.fused_adam = fused_adam
         self.trainers = [r.trainer for r in self.runs]
         dirs = [str(t.run_dir.resolve()) for t in self.trainers]
         if len(set(dirs)) != len(dirs):
@@ -80,7 +83,8 @@ class RunGroup:
         """Trains every member to the budget (resuming from the group checkpoint if it exists)."""
         if self.checkpoint.exists():
             self._resume(load_checkpoint(self.checkpoint))
-        self.stacked = StackedSACUpdater([t.updater for t in self.trainers], bf16=self.bf16)
+        self.stacked = StackedSACUpdater([t.updater for t in self.trainers], bf16=self.bf16,
+                                         fused_adam=self.fused_adam)
         lead = self.trainers[0]
         bar = tqdm(total=lead.settings.frames, initial=lead.frames, unit="f", dynamic_ncols=True,
                    desc=f"frames ({len(self.trainers)} runs)", mininterval=2.0)
@@ -152,7 +156,7 @@ class RunGroup:
         """Closes every member and writes its outputs; eval.json records the group it trained in."""
         results = []
         group = {"members": len(self.runs), "bf16": self.bf16, "presample": self.presample,
-                 "checkpoint": str(self.checkpoint)}
+                 "fused_adam": self.fused_adam, "checkpoint": str(self.checkpoint)}
         for run in self.runs:
             run.close()
             result = {**run.finish(), "stacked_group": group}

@@ -41,9 +41,12 @@ class StackedSACUpdater:
         updaters: the members' recipe updaters (continuous ``SACLoss``, same net sizes and
             optimiser settings); read once here, so resumed members stack with their Adam state.
         bf16: run the forward under CPU autocast to bfloat16 (weights and Adam stay fp32).
+        fused_adam: PyTorch's fused Adam kernel, one pass per tensor (a K=5 bf16 step 1.30x
+            cheaper here, ``benchmarks/stacked_sac_cost.py --fused``). It rounds differently
+            in the last bit; ``False`` is the recipe's Adam exactly.
     """
 
-    def __init__(self, updaters: Sequence[SACUpdater], bf16: bool = False) -> None:
+    def __init__(self, updaters: Sequence[SACUpdater], bf16: bool = False, fused_adam: bool = False) -> None:
         if not updaters:
             raise StackedSACError("updaters is empty; give at least one SACUpdater")
         self.members, self.bf16 = len(updaters), bf16
@@ -69,7 +72,9 @@ class StackedSACUpdater:
         self.tau = _same([1 - u.target.eps for u in updaters], "Polyak tau")
         group = {k: _same([u.optimizer.param_groups[0][k] for u in updaters], f"Adam {k}")
                  for k in ADAM_KEYS}
-        self.optimizer = torch.optim.Adam(list(self.params.values()), **group)
+        self.optimizer = torch.optim.Adam(list(self.params.values()), fused=fused_adam or None, **group)
+        self.polyak_pairs = ([self.targets[n] for n in self.targets],
+                             [self.params[n.replace(TARGET, QVALUE)] for n in self.targets])
         self._stack_adam_state(updaters)
 
     # ------------------------------------------------------------------ stacking
@@ -175,8 +180,7 @@ class StackedSACUpdater:
         total.backward()
         self.optimizer.step()
         with torch.no_grad():
-            for name, target in self.targets.items():
-                target.lerp_(self.params[name.replace(TARGET, QVALUE)], self.tau)
+            torch._foreach_lerp_(*self.polyak_pairs, self.tau)
         return metrics
 
 
