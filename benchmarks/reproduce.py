@@ -3,7 +3,8 @@
 Every run is a recipe call in ``<out>/runs/<name>``; finished runs are skipped and stopped
 ones resume from their checkpoint, so stopping this script (or the machine) at any moment
 loses at most the runs in flight since their last checkpoint. Writes ``<out>/table.md``,
-``<out>/results.json`` and the figures.
+``<out>/results.json`` and the figures; ``<out>/grid_clock.json`` keeps each call's time (a
+stopped call's too), so ``results.json`` gives the grid's time over all its calls.
 
     python benchmarks/reproduce.py                                   # the whole grid, local Ray
     python benchmarks/reproduce.py --address auto                    # on a running Ray cluster
@@ -24,6 +25,7 @@ from tqdm import tqdm
 from eps_torchrl.reproduction import (
     LAMS,
     METHODS,
+    GridClock,
     figures,
     markdown,
     plan,
@@ -67,6 +69,7 @@ def main() -> None:
     already = sum((root / r.name / "eval.json").is_file() for r in runs)
     print(f"{len(runs)} runs, {already} already finished; logs in {root}", flush=True)
     start = time.perf_counter()
+    clock = GridClock(args.out / "grid_clock.json", note={"finished_before": already}).start()
     bar = tqdm(total=len(runs), initial=0, unit="run")
 
     def progress(run, result) -> None:
@@ -80,6 +83,7 @@ def main() -> None:
         results = run_on_ray(runs, root, address=args.address, num_cpus=args.num_cpus, progress=progress,
                              stack=args.stack, bf16=args.bf16, stack_seeds=args.stack_seeds)
     bar.close()
+    total = clock.stop()
     results = with_pit_clearance(runs, with_reference_explicability(runs, results, root), root)
     results = with_curve_return(runs, results, {r.name: root / r.name for r in runs})
     summary = summarise(runs, results)
@@ -88,7 +92,8 @@ def main() -> None:
                        "stack": args.stack, "stack_seeds": args.stack_seeds, "bf16": args.bf16,
                        "runs": len(runs),
                        "finished_before": already,
-                       "wall_seconds_this_call": round(time.perf_counter() - start, 1)}
+                       "wall_seconds_this_call": round(time.perf_counter() - start, 1),
+                       "wall_seconds_all_calls": total, "calls": len(clock.calls)}
     (args.out / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
     (args.out / "table.md").write_text(markdown(summary))
     written = figures(runs, root, args.out)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,7 @@ from eps_torchrl.evaluation.rollouts import load_trajectories
 from eps_torchrl.humans import make_human
 from eps_torchrl.reproduction import (
     METHODS,
+    GridClock,
     Run,
     figures,
     markdown,
@@ -116,6 +118,27 @@ def test_lambda_trend_within_seeds_is_not_spoilt_by_one_seed_running_higher() ->
     del results["eps_d1_lam2_seed1"]
     trend = summarise(runs, results)["lambda_trends"]["d1"]["eps"]
     assert trend["seeds_swept"] == 1 and trend["spearman_lam_return_within_seeds"] == pytest.approx(-1.0)
+
+
+def test_the_grid_clock_sums_every_call_a_killed_one_included(tmp_path: Path) -> None:
+    path = tmp_path / "grid_clock.json"
+    killed = GridClock(path, every=0.05, note={"finished_before": 0}).start()
+    time.sleep(0.3)  # the call is killed here: its thread never gets to stop()
+    seen = json.loads(path.read_text())["calls"]
+    assert len(seen) == 1 and seen[0]["seconds"] >= 0.15 and seen[0]["finished_before"] == 0
+    killed._stop.set()
+    again = GridClock(path, every=10).start()
+    time.sleep(0.1)
+    total = again.stop()
+    calls = json.loads(path.read_text())["calls"]
+    assert len(calls) == 2 and calls[0] == seen[0]
+    assert total == pytest.approx(seen[0]["seconds"] + calls[1]["seconds"], abs=0.11)
+    assert calls[1]["seconds"] >= 0.1
+    path.write_text("not json")
+    with pytest.raises(ValueError, match="is not a grid clock"):
+        GridClock(path)
+    with pytest.raises(ValueError, match="every=0"):
+        GridClock(tmp_path / "other.json", every=0)
 
 
 def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:

@@ -1,5 +1,6 @@
 """The appendix's reproduction: the grid of runs (resumable, local or on Ray) and its report."""
 
+from eps_torchrl.reproduction.clock import GridClock
 from eps_torchrl.reproduction.grid import (
     LAMS,
     METHODS,
@@ -23,6 +24,6 @@ from eps_torchrl.reproduction.report import (
     with_reference_explicability,
 )
 
-__all__ = ["LAMS", "METHODS", "Run", "Task", "execute", "execute_task", "figures", "markdown", "plan",
-           "ready_in_order", "run_local", "run_on_ray", "spearman", "summarise", "tasks",
+__all__ = ["LAMS", "METHODS", "GridClock", "Run", "Task", "execute", "execute_task", "figures", "markdown",
+           "plan", "ready_in_order", "run_local", "run_on_ray", "spearman", "summarise", "tasks",
            "with_curve_return", "with_pit_clearance", "with_reference_explicability"]
