@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -28,6 +30,7 @@ from eps_torchrl.reproduction import (
     with_reference_explicability,
 )
 from eps_torchrl.training.checkpoint import load_checkpoint
+from tests.helpers import REPO
 
 TINY = ("frames=400", "collect.frames_per_batch=100", "collect.num_envs=4", "collect.init_random_frames=200",
         "sac.hidden=[32,32]", "sac.batch_size=32", "sac.buffer_size=2000", "eval.episodes=8",
@@ -139,6 +142,27 @@ def test_the_grid_clock_sums_every_call_a_killed_one_included(tmp_path: Path) ->
         GridClock(path)
     with pytest.raises(ValueError, match="every=0"):
         GridClock(tmp_path / "other.json", every=0)
+
+
+def test_two_reproductions_compare_claim_by_claim(tmp_path: Path) -> None:
+    def results(holds: list[bool], ret: float) -> Path:
+        claims = [{"claim": "D4: takes the sand road", "method": "eps", "domain": "d4", "lam": 3.0,
+                   "seed": s, "value": 0.0, "holds": h} for s, h in enumerate(holds)]
+        rows = [{"method": "eps", "domain": "d4", "lam": 3.0, "seeds": len(holds), "return_mean": ret,
+                 "explicability": 160.0, "success_rate": 1.0}]
+        path = tmp_path / f"{ret}.json"
+        path.write_text(json.dumps({"summary": {"rows": rows, "claims": claims}}))
+        return path
+
+    script = REPO / "benchmarks" / "compare_results.py"
+    out = subprocess.run([sys.executable, str(script), str(results([True, False, False], 135.0)),
+                          str(results([True, True, False], 137.5)), "--names", "alone", "stacked"],
+                         capture_output=True, text=True, check=True).stdout
+    assert "| d4 | D4: takes the sand road | eps | 3 | 1 / 3 | 2 / 3 | yes |" in out
+    assert "| d4 | eps | 3 | 3 / 3 | 135.0 / 137.5 | 160.0 / 160.0 | 1.0 / 1.0 |" in out
+    bad = subprocess.run([sys.executable, str(script), str(script), str(script)],
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "not a reproduction results.json" in bad.stderr
 
 
 def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:
