@@ -15,7 +15,7 @@ from test_eps_recipe import TINY, config, eps  # the EPS recipe's tiny budget an
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
-from eps_torchrl.training.checkpoint import load_checkpoint
+from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.group import GroupError, RunGroup
 from eps_torchrl.training.preference_run import build_preference_run
 from eps_torchrl.training.stacked_sac import StackedSACError, StackedSACUpdater
@@ -147,6 +147,19 @@ def test_a_stopped_group_resumes_as_if_uninterrupted(tmp_path: Path) -> None:
     # the members really differ (their own lam, seed and reward)
     a, b = actor_weights(tmp_path / "whole" / "a"), actor_weights(tmp_path / "whole" / "b")
     assert not all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_group_resumes_when_its_folders_are_named_another_way(tmp_path: Path, monkeypatch) -> None:
+    group_of_two(tmp_path / "g", 300).train()
+    monkeypatch.chdir(tmp_path)  # the same folders, now relative
+    again = group_of_two(Path("g"), 600)
+    again.train()
+    assert [t.frames for t in again.trainers] == [600, 600]
+    assert [str(t.run_dir) for t in again.trainers] == ["g/a", "g/b"]
+    other = RunGroup([build_preference_run(config(Path("elsewhere"), "frames=600"), eps.TASK_WEIGHT)],
+                     Path("g") / "group.pt")
+    with pytest.raises(CheckpointError, match="holds runs"):
+        other.train()
 
 
 def test_runs_with_different_schedules_or_one_run_dir_are_refused(tmp_path: Path) -> None:
