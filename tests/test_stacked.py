@@ -113,9 +113,10 @@ def test_unstackable_members_are_refused_by_name() -> None:
         StackedSACUpdater([updater(0), fast])
 
 
-def test_a_group_of_one_is_the_run_alone(tmp_path: Path) -> None:
-    alone = eps.train_eps(config(tmp_path / "alone", "frames=400"))
-    group = RunGroup([build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)],
+@pytest.mark.parametrize("kind", [(), ("oracle=true", "lam=3")], ids=["learned", "oracle"])
+def test_a_group_of_one_is_the_run_alone(tmp_path: Path, kind: tuple[str, ...]) -> None:
+    alone = eps.train_eps(config(tmp_path / "alone", "frames=400", *kind))
+    group = RunGroup([build_preference_run(config(tmp_path / "member", "frames=400", *kind), eps.TASK_WEIGHT)],
                      tmp_path / "group.pt", presample=False, fused_adam=False)
     group.train()
     (member,) = group.finish()
