@@ -39,7 +39,6 @@ class GridClock:
         self._t0 = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._lock = threading.Lock()
 
     def _read(self) -> list[dict[str, Any]]:
         if not self.path.is_file():
@@ -68,10 +67,10 @@ class GridClock:
             self._write()
 
     def _write(self) -> None:
-        with self._lock:
-            self.calls[-1].update(last_seen=_now(), seconds=round(time.monotonic() - self._t0, 1))
-            text = json.dumps({"calls": self.calls, "total_seconds": self.total_seconds}, indent=1) + "\n"
-            atomic_write(self.path, lambda f: f.write(text.encode()))
+        # one writer at a time: start() writes before the thread starts, stop() after it joins
+        self.calls[-1].update(last_seen=_now(), seconds=round(time.monotonic() - self._t0, 1))
+        text = json.dumps({"calls": self.calls, "total_seconds": self.total_seconds}, indent=1) + "\n"
+        atomic_write(self.path, lambda f: f.write(text.encode()))
 
     def stop(self) -> float:
         """Stops refreshing, writes this call's span and returns the grid's total seconds."""

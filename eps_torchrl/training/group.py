@@ -142,13 +142,12 @@ class RunGroup:
         return self.checkpoint
 
     def _resume(self, state: dict[str, Any]) -> None:
-        ours = [str(t.run_dir) for t in self.trainers]
         saved = state.get("run_dirs")
         # the same folders named another way (absolute against relative, ./x against x) match
-        if not isinstance(saved, list) or [Path(d).resolve() for d in saved] != [t.run_dir.resolve()
-                                                                                 for t in self.trainers]:
-            raise CheckpointError(f"group checkpoint {str(self.checkpoint)!r} holds runs "
-                                  f"{saved} but this group has {ours}")
+        ours = [t.run_dir.resolve() for t in self.trainers]
+        if not isinstance(saved, list) or [Path(d).resolve() for d in saved] != ours:
+            raise CheckpointError(f"group checkpoint {str(self.checkpoint)!r} holds runs {saved} but "
+                                  f"this group has {[str(t.run_dir) for t in self.trainers]}")
         for run, member in zip(self.runs, state["members"], strict=True):
             run.trainer.resume(member, must_match=run.must_match)
         # every member saved the same process-wide generator; set it once more after all loads
