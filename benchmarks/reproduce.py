@@ -11,6 +11,11 @@ stopped call's too), so ``results.json`` gives the grid's time over all its call
     python benchmarks/reproduce.py --domains d1 --seeds 0 --lams 0 1 --frames 6000 --local
     python benchmarks/reproduce.py --stack --bf16    # each lambda sweep of EPS as one stacked group
     python benchmarks/reproduce.py --stack --stack-seeds --bf16   # and each domain's seeds of the rest
+    python benchmarks/reproduce.py --stack --stack-seeds --bf16 --report progress/   # its runs so far
+
+``--report DIR`` trains nothing: it writes the table, results.json and figures of the runs
+that have finished so far into DIR (a running or stopped grid's progress), leaving the
+grid's own files alone.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
@@ -26,6 +32,7 @@ from eps_torchrl.reproduction import (
     LAMS,
     METHODS,
     GridClock,
+    Run,
     figures,
     markdown,
     plan,
@@ -60,12 +67,21 @@ def main() -> None:
                     help="train each domain's seeds of SAC, the expected policy, DRLHP and unbiased EPS "
                          "as one stacked group")
     ap.add_argument("--bf16", action="store_true", help="the stacked groups' update in bf16 autocast")
+    ap.add_argument("--report", type=Path, metavar="DIR",
+                    help="train nothing: write the table, results.json and figures of the runs of this "
+                         "grid that have finished so far into DIR (the grid's own files are left alone)")
     args = ap.parse_args()
     root = args.out / "runs"
-    root.mkdir(parents=True, exist_ok=True)
     extra = [f"frames={args.frames}"] if args.frames else []
     runs = plan(args.methods, args.domains, args.lams, args.seeds, root=root, extra=extra,
                 eps_extra=args.eps_overrides)
+    grid = {"methods": args.methods, "domains": args.domains, "lams": args.lams, "seeds": args.seeds,
+            "frames": args.frames, "eps_overrides": args.eps_overrides, "stack": args.stack,
+            "stack_seeds": args.stack_seeds, "bf16": args.bf16, "runs": len(runs)}
+    if args.report is not None:
+        report_progress(runs, root, args.out / "grid_clock.json", args.report, grid)
+        return
+    root.mkdir(parents=True, exist_ok=True)
     already = sum((root / r.name / "eval.json").is_file() for r in runs)
     print(f"{len(runs)} runs, {already} already finished; logs in {root}", flush=True)
     start = time.perf_counter()
@@ -84,21 +100,40 @@ def main() -> None:
                              stack=args.stack, bf16=args.bf16, stack_seeds=args.stack_seeds)
     bar.close()
     total = clock.stop()
+    write_report(runs, results, root, args.out, grid | {
+        "finished_before": already, "wall_seconds_this_call": round(time.perf_counter() - start, 1),
+        "wall_seconds_all_calls": total, "calls": len(clock.calls)})
+
+
+def write_report(runs: list[Run], results: dict[str, dict[str, Any]], root: Path, dest: Path,
+                 grid: dict[str, Any]) -> None:
+    """The table, results.json and figures of ``runs`` (their folders under ``root``) into ``dest``."""
     results = with_pit_clearance(runs, with_reference_explicability(runs, results, root), root)
     results = with_curve_return(runs, results, {r.name: root / r.name for r in runs})
     summary = summarise(runs, results)
-    summary["grid"] = {"methods": args.methods, "domains": args.domains, "lams": args.lams,
-                       "seeds": args.seeds, "frames": args.frames, "eps_overrides": args.eps_overrides,
-                       "stack": args.stack, "stack_seeds": args.stack_seeds, "bf16": args.bf16,
-                       "runs": len(runs),
-                       "finished_before": already,
-                       "wall_seconds_this_call": round(time.perf_counter() - start, 1),
-                       "wall_seconds_all_calls": total, "calls": len(clock.calls)}
-    (args.out / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
-    (args.out / "table.md").write_text(markdown(summary))
-    written = figures(runs, root, args.out)
-    print((args.out / "table.md").read_text())
+    summary["grid"] = grid
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+    (dest / "table.md").write_text(markdown(summary))
+    written = figures(runs, root, dest)
+    print((dest / "table.md").read_text())
     print(f"figures: {', '.join(p.name for p in written)}")
+
+
+def report_progress(runs: list[Run], root: Path, clock_file: Path, dest: Path, grid: dict[str, Any]) -> None:
+    """``write_report`` of the runs that have an eval.json, with the grid's time so far from its
+    clock (read, never written: the grid may be running)."""
+    if dest.resolve() == root.parent.resolve():
+        raise SystemExit(f"--report {dest} is the grid's own folder; allowed: another folder, so that "
+                         "the finished grid's table is not mixed up with a partial one")
+    finished = [r for r in runs if (root / r.name / "eval.json").is_file()]
+    if not finished:
+        raise SystemExit(f"no run of this grid has finished under {root}; nothing to report")
+    results = {r.name: json.loads((root / r.name / "eval.json").read_text()) for r in finished}
+    so_far = GridClock(clock_file).total_seconds if clock_file.is_file() else None
+    print(f"{len(finished)} of {len(runs)} runs finished", flush=True)
+    write_report(finished, results, root, dest, grid | {"finished": len(finished),
+                                                      "wall_seconds_all_calls_so_far": so_far})
 
 
 if __name__ == "__main__":

@@ -179,9 +179,10 @@ def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:
 
 def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Path) -> None:
     methods = [m for m in METHODS if m not in ("eps_oracle", "eps_unbiased")]
-    runs = plan(methods, ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=TINY)
+    root = tmp_path / "runs"  # the layout of reproduce.py --out tmp_path
+    runs = plan(methods, ["d1"], [0.0, 1.0], [0], root=root, extra=TINY)
     assert [r.method for r in runs] == ["sac", "expected", "drlhp", "eps", "eps", "policy_shaping"]
-    results = run_local(runs, tmp_path)
+    results = run_local(runs, root)
     assert set(results) == {r.name for r in runs}
     eps = results["eps_d1_lam1_seed0"]
     assert {"win_rate_vs_sac", "path_distance_to_sac", "path_distance_to_expected"} <= set(eps)
@@ -189,38 +190,51 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     # that get her score of their saved episodes.
     human = make_human("d1")
     for name in ("sac_d1_seed0", "expected_d1_seed0", "eps_d1_lam1_seed0"):
-        episodes = load_trajectories(tmp_path / name / "eval_trajectories.pt")
+        episodes = load_trajectories(root / name / "eval_trajectories.pt")
         assert results[name]["explicability"] == pytest.approx(explicability(human, episodes)["explicability"])
     older = {n: {k: v for k, v in r.items() if not (n.startswith(("sac", "expected")) and k == "explicability")}
              for n, r in results.items()}
-    filled = with_reference_explicability(runs, older, tmp_path)
+    filled = with_reference_explicability(runs, older, root)
     for name in ("sac_d1_seed0", "expected_d1_seed0"):
         assert filled[name]["explicability"] == pytest.approx(results[name]["explicability"])
     # A run whose eval.json predates pit_clearance gets it from its saved episodes.
     older = {n: {k: v for k, v in r.items() if k != "pit_clearance"} for n, r in results.items()}
-    filled = with_pit_clearance(runs, older, tmp_path)
+    filled = with_pit_clearance(runs, older, root)
     for name, found in results.items():
         assert filled[name]["pit_clearance"] == pytest.approx(found["pit_clearance"]), name
     summary = summarise(runs, results)
     assert set(summary["lambda_trends"]["d1"]) == {"eps"}  # no oracle runs in this grid
     table = markdown(summary)
     assert "| d1 | eps | 1 | 1 |" in table and "Spearman(lambda, return)" in table
-    written = figures(runs, tmp_path, tmp_path / "figures")
+    written = figures(runs, root, tmp_path / "figures")
     assert {p.name for p in written} == {"behaviours_d1.png", "lambda_sweep_d1.png", "learning_curves_d1.png"}
     # Runs made outside the grid: the same figures from folders named per run, not under root.
     elsewhere = figures(runs, tmp_path / "absent", tmp_path / "figures_elsewhere",
-                        folders={r.name: tmp_path / r.name for r in runs})
+                        folders={r.name: root / r.name for r in runs})
     assert [p.name for p in elsewhere] == [p.name for p in written]
 
     # Stopped grid: one run lost its eval.json; only it runs again, from its checkpoint.
-    before = {r.name: (tmp_path / r.name / "eval.json").stat().st_mtime_ns for r in runs}
-    (tmp_path / "eps_d1_lam0_seed0" / "eval.json").unlink()
-    again = run_local(runs, tmp_path)
-    after = {r.name: (tmp_path / r.name / "eval.json").stat().st_mtime_ns for r in runs}
+    before = {r.name: (root / r.name / "eval.json").stat().st_mtime_ns for r in runs}
+    (root / "eps_d1_lam0_seed0" / "eval.json").unlink()
+    # The stopped grid's progress: a report of the 5 finished runs, its own folder left alone.
+    grid = [sys.executable, str(REPO / "benchmarks" / "reproduce.py"), "--methods", *methods, "--domains", "d1",
+            "--lams", "0", "1", "--seeds", "0", "--out", str(tmp_path)]
+    shown = subprocess.run([*grid, "--report", str(tmp_path / "progress")], capture_output=True, text=True,
+                           check=True).stdout
+    assert "5 of 6 runs finished" in shown and not (tmp_path / "table.md").exists()
+    progress = json.loads((tmp_path / "progress" / "results.json").read_text())
+    assert sorted(progress["runs"]) == sorted(r.name for r in runs if r.name != "eps_d1_lam0_seed0")
+    assert progress["summary"]["grid"]["finished"] == 5 and progress["summary"]["grid"]["runs"] == 6
+    assert "| d1 | eps | 1 | 1 |" in (tmp_path / "progress" / "table.md").read_text()
+    assert (tmp_path / "progress" / "behaviours_d1.png").is_file()
+    refused = subprocess.run([*grid, "--report", str(tmp_path)], capture_output=True, text=True)
+    assert refused.returncode != 0 and "is the grid's own folder" in refused.stderr
+    again = run_local(runs, root)
+    after = {r.name: (root / r.name / "eval.json").stat().st_mtime_ns for r in runs}
     assert [n for n in before if before[n] != after[n]] == ["eps_d1_lam0_seed0"]
     assert again["eps_d1_lam0_seed0"]["frames"] == 400
-    log = (tmp_path / "eps_d1_lam0_seed0.log").read_text()
-    assert json.loads((tmp_path / "eps_d1_lam0_seed0" / "eval.json").read_text())["lam"] == 0.0
+    log = (root / "eps_d1_lam0_seed0.log").read_text()
+    assert json.loads((root / "eps_d1_lam0_seed0" / "eval.json").read_text())["lam"] == 0.0
     assert log.count("eps d1 lam 0.0 seed 0") == 2
 
 
