@@ -229,6 +229,23 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     assert (tmp_path / "progress" / "behaviours_d1.png").is_file()
     refused = subprocess.run([*grid, "--report", str(tmp_path)], capture_output=True, text=True)
     assert refused.returncode != 0 and "is the grid's own folder" in refused.stderr
+    # A run's own r~ scores other runs' paths; at lambda 0 it is r_A itself.
+    objective = [sys.executable, str(REPO / "benchmarks" / "objective_of_paths.py")]
+    for lam, out in (("0", tmp_path / "objective0.json"), ("1", tmp_path / "objective1.json")):
+        subprocess.run([*objective, str(root / f"eps_d1_lam{lam}_seed0"), str(root / "sac_d1_seed0"),
+                        str(root / "eps_d1_lam1_seed0"), "--out", str(out)], capture_output=True, check=True)
+    zero, one = (json.loads((tmp_path / f"objective{lam}.json").read_text()) for lam in (0, 1))
+    assert zero["buffer_transitions"] == 400 and one["bound"] == "task_reward"
+    for scored in zero["paths"]:
+        assert scored["discounted_r_tilde"] == pytest.approx(scored["discounted_task_reward"], rel=1e-5)
+    task = [s["discounted_task_reward"] for s in zero["paths"]]
+    assert [s["discounted_task_reward"] for s in one["paths"]] == task  # the same paths
+    assert all(s["discounted_r_tilde"] != s["discounted_task_reward"] for s in one["paths"])
+    columns = subprocess.run([sys.executable, str(REPO / "benchmarks" / "column_reward.py"),
+                              str(root / "eps_d1_lam0_seed0"), str(root / "eps_d1_lam1_seed0"), "--x", "5.5",
+                              "--out", str(tmp_path / "column.json")], capture_output=True, check=True)
+    zero, one = json.loads((tmp_path / "column.json").read_text())
+    assert zero["x"]["5.5"] == [0.0] * 7 and len(set(one["x"]["5.5"])) > 1, columns.stdout
     again = run_local(runs, root)
     after = {r.name: (root / r.name / "eval.json").stat().st_mtime_ns for r in runs}
     assert [n for n in before if before[n] != after[n]] == ["eps_d1_lam0_seed0"]
@@ -290,3 +307,26 @@ def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -
     assert all(r["stacked_group"]["members"] == 2 and "explicability" in r for r in results.values())
     assert results["sac_d1_seed0"]["return_mean"] != results["sac_d1_seed1"]["return_mean"]
     assert (tmp_path / "sac_d1_seed0+1_stack2.log").is_file()
+
+
+def test_first_arrival_is_the_first_evaluation_at_the_success_rate(tmp_path: Path) -> None:
+    rates = ((5000, 0.0), (10000, 0.3), (15000, 0.6), (20000, 1.0))
+    curve = [{"frames": f, "success_rate": s} for f, s in rates]
+    for name, result, kept in (("eps_d1_lam3_seed0", {"method": "eps", "lam": 3.0, "oracle": True}, curve),
+                               ("sac_d1_seed0", {"method": "sac", "lam": None}, curve[:2])):
+        (tmp_path / name).mkdir()
+        result |= {"domain": "d1", "seed": 0, "success_rate": 1.0}
+        (tmp_path / name / "eval.json").write_text(json.dumps(result))
+        (tmp_path / name / "learning_curve.json").write_text(json.dumps(kept))
+    script = [sys.executable, str(REPO / "benchmarks" / "first_arrival.py"),
+              *(str(tmp_path / n) for n in ("eps_d1_lam3_seed0", "sac_d1_seed0", "absent"))]
+    out = subprocess.run([*script, "--out", str(tmp_path / "a.json")], capture_output=True, text=True,
+                         check=True).stdout
+    assert "| d1 | eps_oracle | 3 | 1 | 0: 15000 | 0 |" in out and "| d1 | sac |  | 1 | 0: — | 1 |" in out
+    found = {r["run"]: r["first_arrival"] for r in json.loads((tmp_path / "a.json").read_text())["runs"]}
+    assert found == {"eps_d1_lam3_seed0": 15000, "sac_d1_seed0": None}
+    lower = subprocess.run([*script, "--at", "0.25"], capture_output=True, text=True, check=True).stdout
+    assert "| d1 | eps_oracle | 3 | 1 | 0: 10000 | 0 |" in lower
+    assert "| d1 | sac |  | 1 | 0: 10000 | 0 |" in lower
+    bad = subprocess.run([*script, "--at", "0"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "--at 0.0 is not allowed" in bad.stderr

@@ -1,0 +1,57 @@
+"""``lambda * u_norm`` of one step along a column of a navigation domain, per EPS run.
+
+For each run, its final ``u`` (the exact ``u_H`` or the learned ``u^_H``) and saved normaliser
+(``objective_of_paths.run_objective``), at the points ``(x, y)`` for each ``--x`` and ``--y``,
+with a full-speed step in ``--direction``. Before any bound (a learned run's
+``bound=task_reward`` caps ``u_norm`` at the step's ``r_A``). Shows what the surrogate charges
+the approach to a goal, e.g. D1's east side beside the pit:
+
+    R=runs/grid_full/runs
+    python benchmarks/column_reward.py $R/eps_oracle_d1_lam3_seed0 $R/eps_d1_lam3_seed0 --x 5.5 6.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+from objective_of_paths import run_objective
+
+DIRECTIONS = {"up": (0.0, 1.0), "down": (0.0, -1.0), "east": (1.0, 0.0), "west": (-1.0, 0.0)}
+
+
+@torch.no_grad()
+def column(run: Path, xs: list[float], ys: list[float], direction: str) -> dict:
+    """``lambda * u_norm`` of a step in ``direction`` at each (x, y), per x."""
+    shaping, _, cfg, _ = run_objective(run)
+    action = torch.tensor(DIRECTIONS[direction])
+    out = {"run": run.name, "lam": cfg["lam"], "oracle": cfg["oracle"], "direction": direction, "y": ys,
+           "x": {}}
+    for x in xs:
+        pos = torch.tensor([[x, y] for y in ys])
+        u = shaping.normalizer(shaping.surrogate(pos, action.expand_as(pos)))
+        out["x"][str(x)] = [round(v, 2) for v in (shaping.lam * u).tolist()]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path)
+    ap.add_argument("--x", nargs="+", type=float, required=True)
+    ap.add_argument("--y", nargs="+", type=float, default=[1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5])
+    ap.add_argument("--direction", default="up", choices=list(DIRECTIONS))
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    found = [column(run, args.x, args.y, args.direction) for run in args.runs]
+    for f in found:
+        for x, values in f["x"].items():
+            print(f"{f['run']} (lambda {f['lam']:g}) x={x}, y={args.y}: lambda*u_norm of a step "
+                  f"{args.direction}: {values}")
+    if args.out:
+        args.out.write_text(json.dumps(found, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
