@@ -7,7 +7,7 @@ with a full-speed step in ``--direction``. Before any bound (a learned run's
 the approach to a goal, e.g. D1's east side beside the pit:
 
     R=runs/grid_full/runs
-    python benchmarks/column_reward.py $R/eps_oracle_d1_lam3_seed0 $R/eps_d1_lam3_seed0 --x 5.5 6.5
+    python benchmarks/column_reward.py $R/eps_oracle_d1_lam3_seed0 $R/eps_d1_lam3_seed0 --x 5.5
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from pathlib import Path
 import torch
 from objective_of_paths import run_objective
 
-DIRECTIONS = {"up": (0.0, 1.0), "down": (0.0, -1.0), "east": (1.0, 0.0), "west": (-1.0, 0.0)}
+# A full-speed step: actions are squashed (speed, heading / pi) (eps_torchrl.envs.decode_action).
+DIRECTIONS = {"up": (1.0, 0.5), "down": (1.0, -0.5), "east": (1.0, 0.0), "west": (1.0, 1.0)}
 
 
 @torch.no_grad()
