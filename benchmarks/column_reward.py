@@ -3,8 +3,10 @@
 For each run, its final ``u`` (the exact ``u_H`` or the learned ``u^_H``) and saved normaliser
 (``objective_of_paths.run_objective``), at the points ``(x, y)`` for each ``--x`` and ``--y``,
 with a full-speed step in ``--direction``. Before any bound (a learned run's
-``bound=task_reward`` caps ``u_norm`` at the step's ``r_A``). Shows what the surrogate charges
-the approach to a goal, e.g. D1's east side beside the pit:
+``bound=task_reward`` caps ``u_norm`` at the step's ``r_A``). For an oracle run it adds the
+value over 4,096 draws (``exact``) and the spread of the recipe's 16-draw Monte-Carlo value
+over 256 draws (``draw_std``), since steps that may end in the pit or goal are noisy there.
+Shows what the surrogate charges the approach to a goal, e.g. D1's corridor beside the pit:
 
     R=runs/grid_full/runs
     python benchmarks/column_reward.py $R/eps_oracle_d1_lam3_seed0 $R/eps_d1_lam3_seed0 --x 5.5
@@ -19,6 +21,8 @@ from pathlib import Path
 import torch
 from objective_of_paths import run_objective
 
+from eps_torchrl.humans import make_human
+
 # A full-speed step: actions are squashed (speed, heading / pi) (eps_torchrl.envs.decode_action).
 DIRECTIONS = {"up": (1.0, 0.5), "down": (1.0, -0.5), "east": (1.0, 0.0), "west": (1.0, 1.0)}
 
@@ -30,10 +34,18 @@ def column(run: Path, xs: list[float], ys: list[float], direction: str) -> dict:
     action = torch.tensor(DIRECTIONS[direction])
     out = {"run": run.name, "lam": cfg["lam"], "oracle": cfg["oracle"], "direction": direction, "y": ys,
            "x": {}}
+    human = make_human(cfg["domain"]["name"], cfg["human"]["kind"], seed=cfg["seed"]) if cfg["oracle"] else None
     for x in xs:
         pos = torch.tensor([[x, y] for y in ys])
         u = shaping.normalizer(shaping.surrogate(pos, action.expand_as(pos)))
         out["x"][str(x)] = [round(v, 2) for v in (shaping.lam * u).tolist()]
+        if human is not None:
+            exact = shaping.normalizer(human.oracle_surrogate(pos, action.expand_as(pos), samples=4096))
+            out.setdefault("exact", {})[str(x)] = [round(v, 2) for v in (shaping.lam * exact).tolist()]
+            rows = pos.repeat_interleave(256, 0)  # each row its own 16 draws
+            draws = human.oracle_surrogate(rows, action.expand_as(rows), samples=16).reshape(len(ys), 256)
+            spread = shaping.lam * draws.std(-1)
+            out.setdefault("draw_std", {})[str(x)] = [round(v, 2) for v in spread.tolist()]
     return out
 
 
@@ -50,6 +62,8 @@ def main() -> None:
         for x, values in f["x"].items():
             print(f"{f['run']} (lambda {f['lam']:g}) x={x}, y={args.y}: lambda*u_norm of a step "
                   f"{args.direction}: {values}")
+            if "exact" in f:
+                print(f"    over 4,096 draws {f['exact'][x]}; std of the 16-draw value {f['draw_std'][x]}")
     if args.out:
         args.out.write_text(json.dumps(found, indent=1) + "\n")
 
