@@ -43,6 +43,7 @@ from eps_torchrl.reproduction import (
     with_pit_clearance,
     with_reference_explicability,
 )
+from eps_torchrl.utils.atomic import atomic_write
 
 RESULTS = Path(__file__).resolve().parent / "results" / "reproduce"
 
@@ -106,15 +107,17 @@ def main() -> None:
 
 
 def write_report(runs: list[Run], results: dict[str, dict[str, Any]], root: Path, dest: Path,
-                 grid: dict[str, Any]) -> None:
-    """The table, results.json and figures of ``runs`` (their folders under ``root``) into ``dest``."""
+                 grid: dict[str, Any], heading: str = "") -> None:
+    """The table, results.json and figures of ``runs`` (their folders under ``root``) into
+    ``dest``; the two files are written atomically, so a stop never leaves half a table."""
     results = with_pit_clearance(runs, with_reference_explicability(runs, results, root), root)
     results = with_curve_return(runs, results, {r.name: root / r.name for r in runs})
     summary = summarise(runs, results)
     summary["grid"] = grid
-    dest.mkdir(parents=True, exist_ok=True)
-    (dest / "results.json").write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
-    (dest / "table.md").write_text(markdown(summary))
+    text = json.dumps({"summary": summary, "runs": results}, indent=1)
+    atomic_write(dest / "results.json", lambda f: f.write(text.encode()))
+    table = heading + markdown(summary)
+    atomic_write(dest / "table.md", lambda f: f.write(table.encode()))
     written = figures(runs, root, dest)
     print((dest / "table.md").read_text())
     print(f"figures: {', '.join(p.name for p in written)}")
@@ -132,8 +135,11 @@ def report_progress(runs: list[Run], root: Path, clock_file: Path, dest: Path, g
     results = {r.name: json.loads((root / r.name / "eval.json").read_text()) for r in finished}
     so_far = GridClock(clock_file).total_seconds if clock_file.is_file() else None
     print(f"{len(finished)} of {len(runs)} runs finished", flush=True)
+    clock = "" if so_far is None else f", after {so_far:,.0f} s of the grid's clock"
+    heading = (f"**Partial: {len(finished)} of {len(runs)} runs of the grid had finished{clock}** "
+               f"(`reproduce.py --report`; the claims and trends below are over those runs only).\n\n")
     write_report(finished, results, root, dest, grid | {"finished": len(finished),
-                                                      "wall_seconds_all_calls_so_far": so_far})
+                                                      "wall_seconds_all_calls_so_far": so_far}, heading)
 
 
 if __name__ == "__main__":

@@ -225,7 +225,9 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     progress = json.loads((tmp_path / "progress" / "results.json").read_text())
     assert sorted(progress["runs"]) == sorted(r.name for r in runs if r.name != "eps_d1_lam0_seed0")
     assert progress["summary"]["grid"]["finished"] == 5 and progress["summary"]["grid"]["runs"] == 6
-    assert "| d1 | eps | 1 | 1 |" in (tmp_path / "progress" / "table.md").read_text()
+    partial = (tmp_path / "progress" / "table.md").read_text()
+    assert partial.startswith("**Partial: 5 of 6 runs of the grid had finished**")
+    assert "| d1 | eps | 1 | 1 |" in partial
     assert (tmp_path / "progress" / "behaviours_d1.png").is_file()
     refused = subprocess.run([*grid, "--report", str(tmp_path)], capture_output=True, text=True)
     assert refused.returncode != 0 and "is the grid's own folder" in refused.stderr
@@ -253,6 +255,12 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     log = (root / "eps_d1_lam0_seed0.log").read_text()
     assert json.loads((root / "eps_d1_lam0_seed0" / "eval.json").read_text())["lam"] == 0.0
     assert log.count("eps d1 lam 0.0 seed 0") == 2
+    # The finished grid from the command: nothing left to train; its own table, no "Partial".
+    subprocess.run([*grid, "--local"], capture_output=True, text=True, check=True)
+    assert not (tmp_path / "table.md").read_text().startswith("**Partial")
+    finished = json.loads((tmp_path / "results.json").read_text())["summary"]["grid"]
+    assert finished["finished_before"] == 6 and finished["calls"] == 1
+    assert finished["wall_seconds_all_calls"] >= 0
 
 
 def test_stacking_makes_each_lambda_sweep_one_task() -> None:
