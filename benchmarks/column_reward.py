@@ -21,8 +21,6 @@ from pathlib import Path
 import torch
 from objective_of_paths import run_objective
 
-from eps_torchrl.humans import make_human
-
 # A full-speed step: actions are squashed (speed, heading / pi) (eps_torchrl.envs.decode_action).
 DIRECTIONS = {"up": (1.0, 0.5), "down": (1.0, -0.5), "east": (1.0, 0.0), "west": (1.0, 1.0)}
 
@@ -30,11 +28,12 @@ DIRECTIONS = {"up": (1.0, 0.5), "down": (1.0, -0.5), "east": (1.0, 0.0), "west":
 @torch.no_grad()
 def column(run: Path, xs: list[float], ys: list[float], direction: str) -> dict:
     """``lambda * u_norm`` of a step in ``direction`` at each (x, y), per x."""
-    shaping, _, cfg, _ = run_objective(run)
+    parts, _, cfg, _ = run_objective(run)
+    shaping = parts.shaping
     action = torch.tensor(DIRECTIONS[direction])
     out = {"run": run.name, "lam": cfg["lam"], "oracle": cfg["oracle"], "direction": direction, "y": ys,
            "x": {}}
-    human = make_human(cfg["domain"]["name"], cfg["human"]["kind"], seed=cfg["seed"]) if cfg["oracle"] else None
+    human = parts.human if cfg["oracle"] else None
     for x in xs:
         pos = torch.tensor([[x, y] for y in ys])
         u = shaping.normalizer(shaping.surrogate(pos, action.expand_as(pos)))

@@ -22,38 +22,31 @@ import torch
 from omegaconf import OmegaConf
 
 from eps_torchrl.evaluation.rollouts import load_trajectories
-from eps_torchrl.humans import make_human
-from eps_torchrl.modules import SurrogateReward
 from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
-from eps_torchrl.training.config import resolved_bound
-from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward, ensemble_mean
+from eps_torchrl.training.config import validate
+from eps_torchrl.training.preference_setup import PreferenceParts, build_preference_parts
+from eps_torchrl.transforms import ReshapedReward
 
 
-def run_objective(run: Path) -> tuple[ReshapedReward, float, dict[str, Any], dict[str, int]]:
-    """RUN's final reshaped reward (as its replay buffer computed it), SAC's gamma, its config and
-    the goal arrivals and pit falls among its buffer's transitions."""
+def run_objective(run: Path) -> tuple[PreferenceParts, float, dict[str, Any], dict[str, int]]:
+    """RUN's preference parts as its recipe builds them, with its final ``u^_H`` and normaliser
+    loaded (so ``parts.shaping`` is the ``r~`` its replay buffer computed), SAC's gamma, its config
+    and the goal arrivals and pit falls among its buffer's transitions."""
     state = load_checkpoint(run / "checkpoints" / "last.pt")
     cfg = OmegaConf.create(state["config"])
     if cfg.method != "eps" or cfg.domain.name not in ("d1", "d2", "d3", "d4"):
         raise ValueError(f"{run} is a {cfg.method} run on {cfg.domain.name}; allowed: an EPS run on d1-d4")
-    p, hook = cfg.preferences, state["hooks"]["0"]
-    human = make_human(cfg.domain.name, cfg.human.kind, seed=cfg.seed)
-    if cfg.oracle:  # as the recipe computes it (preference_setup.build_preference_parts)
-        surrogate = lambda obs, act: human.oracle_surrogate(obs, act, samples=16)  # noqa: E731
-    else:
-        reward = SurrogateReward(2, 2, members=p.members, obs_range=(0.0, float(human.layout.size)))
-        reward.load_state_dict(hook["reward"])
-        surrogate = ensemble_mean(reward, pessimism=p.pessimism)
-    normalizer = AffineRewardNormalizer(p.normalizer, p.normalizer_steps)
-    normalizer.load_state_dict(hook["normalizer"])
-    shaping = ReshapedReward(surrogate, lam=cfg.lam, normalizer=normalizer, bound=resolved_bound(cfg),
-                             bound_steps=p.bound_steps)
+    parts = build_preference_parts(cfg, validate(cfg), task_weight=1.0)
+    hook = state["hooks"]["0"]
+    if parts.reward is not None:
+        parts.reward.load_state_dict(hook["reward"])
+    parts.shaping.normalizer.load_state_dict(hook["normalizer"])
     storage = restore_replay_buffer(state).storage
     data = storage[: storage.shape[0]].reshape(-1)
     events = {"buffer_transitions": int(data.shape[0]),
               "buffer_goal_arrivals": int(data["next", "success"].sum()),
               "buffer_pit_falls": int(data["next", "pit"].sum())}
-    return shaping, float(cfg.sac.gamma), OmegaConf.to_container(cfg), events
+    return parts, float(cfg.sac.gamma), OmegaConf.to_container(cfg), events
 
 
 @torch.no_grad()
@@ -78,7 +71,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     torch.manual_seed(0)
-    shaping, gamma, cfg, events = run_objective(args.run)
+    parts, gamma, cfg, events = run_objective(args.run)
+    shaping = parts.shaping
     print(f"{args.run.name}: lambda {cfg['lam']:g}, oracle {cfg['oracle']}, bound {shaping.bound}, "
           f"gamma {gamma}; its buffer: {events['buffer_goal_arrivals']} goal arrivals, "
           f"{events['buffer_pit_falls']} pit falls in {events['buffer_transitions']} transitions")
