@@ -11,10 +11,11 @@ from helpers import REPO, load_recipe, shaped_sample
 from hydra import compose, initialize_config_dir
 
 from eps_torchrl.preferences import PreferenceDataset
-from eps_torchrl.training.checkpoint import CheckpointError
+from eps_torchrl.training.checkpoint import CheckpointError, restore_replay_buffer
 from eps_torchrl.training.config import resolved_bound, validate
 from eps_torchrl.training.preference_setup import build_preference_parts
 from eps_torchrl.training.trained import load_trained_preferences
+from eps_torchrl.transforms.reshaped_reward import SURROGATE
 
 eps = load_recipe("eps_sac")
 TINY = ["frames=600", "collect.frames_per_batch=100", "collect.num_envs=4",
@@ -57,6 +58,32 @@ def test_oracle_mode_learns_nothing_and_reports_no_accuracy(tmp_path: Path) -> N
     assert not (tmp_path / "preferences.npz").exists()
 
 
+def test_the_oracle_gives_a_transition_one_u_on_every_sample() -> None:
+    """The oracle's Monte-Carlo ``u_H`` is drawn once per transition, when it is stored, so every
+    sample of a transition gets the same ``r~`` (not a new draw per sample)."""
+    from eps_torchrl.envs import make_navigation
+
+    cfg = config(Path("unused"), "oracle=true")
+    layout = validate(cfg)
+    parts = build_preference_parts(cfg, layout, task_weight=eps.TASK_WEIGHT)
+    torch.manual_seed(0)
+    parts.buffer.extend(make_navigation(layout, batch_size=4, seed=0).rollout(30, break_when_any_done=False)
+                        .transpose(0, 1))
+    parts.shaping.refit(parts.hook.raw.sample(64))
+    rewards = {}
+    for seed in range(3):
+        torch.manual_seed(seed)
+        sample = parts.buffer.sample(64)
+        for index, reward in zip(sample["index"].tolist(), sample["next", "reward"].reshape(-1).tolist(),
+                                 strict=True):
+            rewards.setdefault(tuple(index), set()).add(reward)
+    assert len(rewards) > 64 and all(len(found) == 1 for found in rewards.values())
+    storage = parts.buffer.storage
+    data = storage[: storage.shape[0]].reshape(-1)
+    exact = parts.human.oracle_surrogate(data["observation"], data["action"], samples=8192)
+    assert (data[SURROGATE] - exact).abs().max() < 1.0  # 1,024 draws: near the exact value
+
+
 def test_a_finished_run_rebuilds_its_learned_preference_model(tmp_path: Path) -> None:
     eps.train_eps(config(tmp_path / "learned", "frames=400"))
     trained = load_trained_preferences(tmp_path / "learned")
@@ -86,6 +113,31 @@ def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
     b = torch.load(half / "checkpoints" / "last.pt", weights_only=False)
     for key, value in a["hooks"]["0"]["reward"].items():
         assert torch.equal(value, b["hooks"]["0"]["reward"][key]), key
+
+
+def test_the_stored_u_follows_u_hat_and_an_older_buffer_gets_it_on_resume(tmp_path: Path) -> None:
+    """Each stored transition's ``u`` is the final ``u^_H``'s (refreshed after every fit); a
+    checkpoint whose buffer predates the stored ``u`` gets it computed when it resumes."""
+    once = "preferences.queries=20"  # one fit, at frame 200: the resumed frames refit nothing
+    cfg = config(tmp_path / "check", once)
+    parts = build_preference_parts(cfg, validate(cfg), task_weight=eps.TASK_WEIGHT)
+
+    def stored_and_expected(state: dict) -> tuple[torch.Tensor, torch.Tensor]:
+        parts.hook.reward.load_state_dict(state["hooks"]["0"]["reward"])
+        storage = restore_replay_buffer(state).storage
+        data = storage[: storage.shape[0]].reshape(-1)
+        return data[SURROGATE], parts.shaping.surrogate(data["observation"], data["action"])
+
+    eps.train_eps(config(tmp_path / "run", "frames=300", once))
+    path = tmp_path / "run" / "checkpoints" / "last.pt"
+    state = torch.load(path, weights_only=False)
+    torch.testing.assert_close(*stored_and_expected(state))
+    # An older checkpoint: no stored u. Resuming fills it in from the restored u^_H.
+    del state["buffer"]["_storage"]["_storage"][SURROGATE]
+    older = tmp_path / "older.pt"
+    torch.save(state, older)
+    eps.train_eps(config(tmp_path / "run", "frames=400", once, f"resume={older}"))
+    torch.testing.assert_close(*stored_and_expected(torch.load(path, weights_only=False)))
 
 
 @pytest.mark.parametrize(

@@ -27,6 +27,7 @@ from eps_torchrl.preferences import (
     segment_buffer,
 )
 from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward
+from eps_torchrl.transforms.reshaped_reward import SURROGATE
 
 
 def filled_buffer(frames: int = 2000, transform=None) -> TensorDictReplayBuffer:
@@ -87,23 +88,43 @@ def surrogate_of(scale: float, shift: float):
     return lambda obs, action: scale * (obs[..., 0] - obs[..., 1]) + shift
 
 
-def test_reshaped_reward_is_computed_at_sample_time_and_never_stored() -> None:
+def test_reshaped_reward_is_made_at_sample_time_from_u_stored_on_insert() -> None:
     shaping = ReshapedReward(surrogate_of(1.0, 0.0), lam=2.0)
     buffer = filled_buffer(transform=shaping)
     raw = buffer.storage[: len(buffer)].reshape(-1)
+    # Each transition's u was stored when it entered the buffer; the task reward is untouched.
+    stored = raw[SURROGATE]
+    assert torch.equal(stored, surrogate_of(1.0, 0.0)(raw["observation"], raw["action"]))
+    assert "task_reward" not in buffer.storage[: len(buffer)]["next"].keys()
     shaping.refit(raw)
     torch.manual_seed(1)
     sample = buffer.sample()
     u = shaping.normalizer(surrogate_of(1.0, 0.0)(sample["observation"], sample["action"]))
     assert torch.allclose(sample["next", "reward"],
                           sample["next", "task_reward"] + 2.0 * u.unsqueeze(-1), atol=1e-5)
-    assert "task_reward" not in buffer.storage[: len(buffer)]["next"].keys()  # storage untouched
-    # Swap the surrogate: the next sample uses it at once (no stale rewards).
+    # Swap the surrogate: the stored u is refreshed, and the next sample uses it (no stale rewards).
     shaping.surrogate = surrogate_of(-1.0, 0.0)
-    shaping.refit(raw)
+    torch.manual_seed(1)
+    assert torch.equal(buffer.sample()["next", "reward"], sample["next", "reward"])  # not refreshed yet
+    shaping.refresh(buffer.storage)
+    shaping.refit(buffer.storage[: len(buffer)].reshape(-1))
     torch.manual_seed(1)
     again = buffer.sample()
+    u = shaping.normalizer(surrogate_of(-1.0, 0.0)(again["observation"], again["action"]))
+    assert torch.allclose(again["next", "reward"], again["next", "task_reward"] + 2.0 * u.unsqueeze(-1),
+                          atol=1e-5)
     assert not torch.allclose(again["next", "reward"], sample["next", "reward"])
+    # New transitions get the new u on insert; a surrogate is called once per transition, not per sample.
+    calls = []
+
+    def counted(obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        calls.append(obs.shape[:-1].numel())
+        return surrogate_of(-1.0, 0.0)(obs, act)
+
+    shaping.surrogate = counted
+    for _ in range(5):
+        buffer.sample()
+    assert calls == []
 
 
 def test_affine_normalisation_keeps_lambda_meaning_across_refits() -> None:

@@ -29,7 +29,7 @@ from eps_torchrl.training.fit import (
     fit_reward,
     with_log_t_hat,
 )
-from eps_torchrl.transforms.reshaped_reward import ReshapedReward
+from eps_torchrl.transforms.reshaped_reward import SURROGATE, ReshapedReward
 
 MODELS = ("expectation", "bradley_terry")
 
@@ -131,6 +131,7 @@ class PreferenceLearningHook:
         self.next_query += s.query_every
         if self.reward is not None and self.asked < s.queries:
             metrics.update(self._query_and_fit(trainer.frames))
+            self.shaping.refresh(self.raw.storage)  # the stored u of every transition, refit
         self.shaping.refit(self.raw.sample(s.normalizer_samples))
         metrics["prefs/labelled"] = float(len(self.dataset))
         return metrics
@@ -189,3 +190,6 @@ class PreferenceLearningHook:
         self.asked = state["asked"]
         if self.recent is not None:
             self.recent.load_state_dict(state["recent"])
+        storage = self.raw.storage
+        if len(storage) and SURROGATE not in storage[:1].keys():  # a buffer saved before u was stored
+            self.shaping.refresh(storage)

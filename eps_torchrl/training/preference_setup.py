@@ -50,6 +50,10 @@ class PreferenceParts:
 
 
 WEB_KINDS = ("web", "web_async")
+# Monte-Carlo draws of the oracle's u_H per transition. It is computed once, when the transition
+# enters the buffer (not on every sample), so 1,024 draws cost about 6 s a 30,000-frame run; 16
+# draws left a std of about 12 * lambda in r~ at steps that may end in the pit or goal.
+ORACLE_DRAWS = 1024
 
 
 def labeler_settings(cfg: DictConfig) -> dict[str, Any]:
@@ -124,15 +128,15 @@ def build_preference_parts(cfg: DictConfig, layout: Layout | DrivingDomain,
     else:
         human = make_human(layout, measuring_kind(cfg), seed=cfg.seed, **labeler_settings(cfg))
     dynamics = reward = None
-    if cfg.oracle:  # the exact u_H: nothing to learn
-        surrogate = lambda obs, act: human.oracle_surrogate(obs, act, samples=16)  # noqa: E731
+    if cfg.oracle:  # the exact u_H: nothing to learn; computed once per transition, so many draws
+        surrogate = lambda obs, act: human.oracle_surrogate(obs, act, samples=ORACLE_DRAWS)  # noqa: E731
     else:
         dynamics, reward = _learners(cfg, layout)
         surrogate = ensemble_mean(reward, pessimism=p.pessimism)
     shaping = ReshapedReward(surrogate, lam=cfg.lam, task_weight=task_weight, bound=resolved_bound(cfg),
                              bound_steps=p.bound_steps,
                              normalizer=AffineRewardNormalizer(p.normalizer, p.normalizer_steps))
-    buffer = make_replay_buffer(cfg, transform=shaping)  # reward recomputed at every sample
+    buffer = make_replay_buffer(cfg, transform=shaping)  # u stored on insert, r~ made at every sample
     schedule = PreferenceSchedule(
         segment_length=p.segment_length, queries=p.queries, pairs_per_query=p.pairs_per_query,
         candidates=p.candidates, query_every=p.query_every, start_after=p.start_after,

@@ -1,4 +1,15 @@
-"""``r~ = r_A + lambda * u^_H``, computed on every replay-buffer sample so it is never stale.
+"""``r~ = r_A + lambda * u^_H``, from each transition's stored ``u^_H`` at every replay-buffer sample.
+
+``u^_H`` of a transition is computed once, when it enters the buffer (TorchRL calls a
+transform's ``inv`` on ``extend``), and kept in the storage under ``"surrogate_u"``; after
+``u^_H`` is refit, :meth:`ReshapedReward.refresh` recomputes it for every stored transition.
+So it is never stale, and a sample costs no network call: before, ``u^_H`` ran on every
+sampled batch, 9 % of a learned-EPS group's time, and the oracle's 16-draw Monte-Carlo value
+gave each replay sample of one transition another draw (a std of 34-37 in ``r~`` at lambda 3
+where a step may end in the pit or goal; ``benchmarks/results/oracle_misses_d1``). The
+normaliser and the bound below are applied at every sample, so a refit of their statistics
+takes effect at once. Hand-written: no TorchRL transform keeps a per-entry value in a
+buffer's storage and refreshes it when the function behind it changes.
 
 Preferences between equal-length segments fix ``u^_H`` only up to an added constant per
 step. Its scale, however, is fixed by the preference model: the logit is in the units of her
@@ -79,10 +90,13 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Storage
 from torchrl.envs.transforms import Transform
 
 REWARD, TASK_REWARD = ("next", "reward"), ("next", "task_reward")
+SURROGATE = "surrogate_u"  # u (before normalising) of each stored transition
+REFRESH_CHUNK = 8192  # transitions per surrogate call in refresh(): bounds its memory
 
 
 SPREADS = ("shift", "affine", "center")
@@ -129,6 +143,8 @@ class ReshapedReward(Transform):
 
     The stored task reward is never changed; the sample carries it as
     ``("next", "task_reward")``. Put it on one buffer only, or ``lambda * u`` is added twice.
+    On ``extend`` it stores each transition's ``u`` under ``"surrogate_u"``; call
+    :meth:`refresh` on the buffer's storage whenever the surrogate changes.
 
     Args:
         surrogate: ``(observation, action) -> u`` (e.g. the ensemble mean of a
@@ -160,16 +176,43 @@ class ReshapedReward(Transform):
         self.task_weight = float(task_weight)
         self.normalizer = normalizer or AffineRewardNormalizer()
 
+    def raw_u(self, td: TensorDictBase) -> torch.Tensor:
+        """``u`` of each transition of ``td``: its stored value, else the surrogate's (shape ``td``'s)."""
+        stored = td.get(SURROGATE, None)
+        if stored is not None:
+            return stored
+        return self.surrogate(td["observation"], td["action"]).reshape(td.shape)
+
     @torch.no_grad()
     def refit(self, sample: TensorDictBase) -> None:
         """Refits the normaliser on a sample of buffer state-actions (raw, untransformed)."""
-        u = self.surrogate(sample["observation"], sample["action"])
-        self.normalizer.fit(u, sample.get(REWARD).squeeze(-1), sample.get(TERMINATED, None))
+        u = self.raw_u(sample)
+        self.normalizer.fit(u, sample.get(REWARD).reshape(u.shape), sample.get(TERMINATED, None))
+
+    @torch.no_grad()
+    def refresh(self, storage: Storage) -> None:
+        """Recomputes the stored ``u`` of every transition in ``storage`` (call it after ``u^_H``
+        changed, and after loading a buffer saved before ``u`` was stored)."""
+        if not len(storage):
+            return
+        data = storage[: storage.shape[0]]
+        flat = data.reshape(-1)
+        u = torch.cat([self.surrogate(chunk["observation"], chunk["action"]).reshape(-1)
+                       for chunk in flat.split(REFRESH_CHUNK)])
+        storage.set(slice(0, data.shape[0]), TensorDict({SURROGATE: u.reshape(data.shape)}, data.shape),
+                    set_cursor=False)
+
+    @torch.no_grad()
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # Called by the replay buffer's extend: store u of the transitions that enter it.
+        u = self.surrogate(tensordict["observation"], tensordict["action"])
+        tensordict.set(SURROGATE, u.reshape(tensordict.shape))
+        return tensordict
 
     @torch.no_grad()
     def shaped_reward(self, td: TensorDictBase) -> torch.Tensor:
         task = td.get(REWARD)
-        u = self.normalizer(self.surrogate(td["observation"], td["action"])).reshape(task.shape)
+        u = self.normalizer(self.raw_u(td)).reshape(task.shape)
         if self.bound == "task_reward":
             capped = torch.minimum(u, task)
             terminal = td.get(TERMINATED, None)
