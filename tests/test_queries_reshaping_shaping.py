@@ -127,6 +127,23 @@ def test_reshaped_reward_is_made_at_sample_time_from_u_stored_on_insert() -> Non
     assert calls == []
 
 
+def test_refresh_rewrites_the_stored_u_of_a_full_buffer_that_has_wrapped() -> None:
+    shaping = ReshapedReward(surrogate_of(1.0, 0.0), lam=1.0)
+    env = make_navigation("d1", batch_size=8, seed=0, exploring_starts=0.5)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(800, ndim=2), batch_size=64,
+                                    transform=shaping, prefetch=None)
+    collector = Collector(env, None, frames_per_batch=400, total_frames=2000, init_random_frames=2000)
+    for batch in collector:
+        buffer.extend(batch)  # 2,000 transitions into room for 800: the storage wraps
+    collector.shutdown()
+    assert len(buffer) == 800
+    shaping.surrogate = surrogate_of(-3.0, 5.0)
+    shaping.refresh(buffer.storage)
+    data = buffer.storage[: buffer.storage.shape[0]].reshape(-1)
+    assert data.shape[0] == 800
+    torch.testing.assert_close(data[SURROGATE], surrogate_of(-3.0, 5.0)(data["observation"], data["action"]))
+
+
 def test_affine_normalisation_keeps_lambda_meaning_across_refits() -> None:
     raw = filled_buffer(800).storage[:100].reshape(-1)
     a = ReshapedReward(surrogate_of(1.0, 0.0), lam=1.0, normalizer=AffineRewardNormalizer("affine"))
