@@ -4,8 +4,9 @@ For each run, its final ``u`` (the exact ``u_H`` or the learned ``u^_H``) and sa
 (``objective_of_paths.run_objective``), at the points ``(x, y)`` for each ``--x`` and ``--y``,
 with a full-speed step in ``--direction``. Before any bound (a learned run's
 ``bound=task_reward`` caps ``u_norm`` at the step's ``r_A``). For an oracle run it adds the
-value over 4,096 draws (``exact``) and the spread of the recipe's 16-draw Monte-Carlo value
-over 256 draws (``draw_std``), since steps that may end in the pit or goal are noisy there.
+value over 4,096 draws (``exact``) and the spread of a 16-draw Monte-Carlo value over 256 draws
+(``draw_std``): the grid's recipe drew 16 on every replay sample, which is noisy at steps that may
+end in the pit or goal (it now draws ``ORACLE_DRAWS`` once per transition).
 Shows what the surrogate charges the approach to a goal, e.g. D1's corridor beside the pit:
 
     R=runs/grid_full/runs

@@ -28,25 +28,27 @@ def frame_name(frame: str) -> str:
     return SITE.sub(lambda m: " (" + ("" if m.group(1) == "site-packages" else m.group(1) + "/"), frame)
 
 
-def read_stacks(path: Path) -> list[tuple[set[str], int]]:
-    """Each sampled stack of a py-spy raw profile as (its frame names, its sample count)."""
-    stacks = []
-    for line_no, line in enumerate(path.read_text().splitlines(), 1):
+def read_stacks(path: Path) -> tuple[list[tuple[set[str], int]], int]:
+    """Each sampled stack of a py-spy raw profile as (its frame names, its sample count), and the
+    number of lines that are not a stack (py-spy writes a frame name holding a newline as two
+    lines; those samples are left out and counted)."""
+    stacks, unparsed = [], 0
+    for line in path.read_text().splitlines():
         stack, _, count = line.rpartition(" ")
-        if not stack or not count.isdigit():
-            raise ValueError(f"{path}:{line_no}: not a py-spy raw line (';'-joined stack, then a count): "
-                             f"{line[:80]!r}")
+        if not stack.strip() or not count.isdigit():
+            unparsed += 1
+            continue
         stacks.append(({frame_name(f) for f in stack.split(";")}, int(count)))
     if not stacks:
-        raise ValueError(f"{path} holds no samples")
-    return stacks
+        raise ValueError(f"{path} holds no py-spy raw lines (';'-joined stack, then a count)")
+    return stacks, unparsed
 
 
 def summary(path: Path, match: list[str], top: int) -> dict:
     """The ``top`` frames by inclusive share of the main thread's samples, and for each ``match``
     substring the share of those samples whose stack holds a frame that contains it."""
-    stacks = [(names, n) for names, n in read_stacks(path)
-              if not any(f.startswith(THREAD) for f in names)]  # the main thread's samples
+    every, unparsed = read_stacks(path)
+    stacks = [(names, n) for names, n in every if not any(f.startswith(THREAD) for f in names)]
     total = sum(n for _, n in stacks)
     if not total:
         raise ValueError(f"{path} holds no samples of the main thread")
@@ -56,7 +58,8 @@ def summary(path: Path, match: list[str], top: int) -> dict:
             shares[name] += n
     matched = {m: round(100 * sum(n for names, n in stacks if any(m in f for f in names)) / total, 1)
                for m in match}
-    return {"profile": str(path), "main_thread_samples": total, "matched_percent": matched,
+    return {"profile": str(path), "main_thread_samples": total, "unparsed_lines": unparsed,
+            "matched_percent": matched,
             "top_percent": {f: round(100 * n / total, 1) for f, n in shares.most_common(top)}}
 
 

@@ -343,7 +343,7 @@ def test_first_arrival_is_the_first_evaluation_at_the_success_rate(tmp_path: Pat
 def test_profile_summary_gives_main_thread_shares_of_a_py_spy_profile(tmp_path: Path) -> None:
     site = "/v/lib/python3.11/site-packages"
     train = "main (stacked.py:79);train (/r/eps_torchrl/training/group.py:96)"
-    lines = [f"{train};backward ({site}/torch/x.py:9) 6", f"{train} 2",
+    lines = [f"{train};backward ({site}/torch/x.py:9) 6", f"{train} 2", " 7",
              "main (stacked.py:79);forward (/r/eps_torchrl/transforms/reshaped_reward.py:183) 2",
              f"Thread._bootstrap ({site}/threading.py:1002);wait ({site}/threading.py:331) 90"]
     (tmp_path / "p.txt").write_text("\n".join(lines) + "\n")
@@ -351,8 +351,9 @@ def test_profile_summary_gives_main_thread_shares_of_a_py_spy_profile(tmp_path: 
     out = json.loads(subprocess.run([*script, "--match", "train", "reshaped_reward", "threading"],
                                     capture_output=True, text=True, check=True).stdout)[0]
     assert out["main_thread_samples"] == 10  # the idle thread's 90 samples are left out
+    assert out["unparsed_lines"] == 1  # the " 7" line: no stack
     assert out["matched_percent"] == {"train": 80.0, "reshaped_reward": 20.0, "threading": 0.0}
     assert out["top_percent"]["backward (torch/x.py:9)"] == 60.0
     (tmp_path / "bad.txt").write_text("not a profile\n")
     bad = subprocess.run([*script[:2], str(tmp_path / "bad.txt")], capture_output=True, text=True)
-    assert bad.returncode == 2 and "bad.txt:1: not a py-spy raw line" in bad.stderr
+    assert bad.returncode == 2 and "bad.txt holds no py-spy raw lines" in bad.stderr
