@@ -18,13 +18,28 @@ from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+from tensordict import TensorDictBase
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training.config import register_schema, validate
 from eps_torchrl.training.group import sample_batches
-from eps_torchrl.training.preference_setup import build_preference_parts
+from eps_torchrl.training.preference_setup import PreferenceParts, build_preference_parts
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+def filled_eps_parts(overrides: list[str]) -> tuple[DictConfig, PreferenceParts, TensorDictBase]:
+    """The EPS recipe's config (its default plus ``overrides``) and preference parts, the replay
+    buffer filled by 200 random steps of 10 D1 envs, and those steps ``[10, 200]``."""
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        cfg = compose("eps_sac", overrides=["logger=none", *overrides])
+    layout = validate(cfg)
+    parts = build_preference_parts(cfg, layout, task_weight=1.0)
+    env = make_navigation(layout, batch_size=10, seed=0)
+    steps = env.rollout(200, break_when_any_done=False).transpose(0, 1)
+    parts.buffer.extend(steps)
+    return cfg, parts, steps
 
 
 def main() -> None:
@@ -36,12 +51,7 @@ def main() -> None:
     torch.set_num_threads(1)
     torch.manual_seed(0)
     register_schema()
-    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        cfg = compose("eps_sac", overrides=["logger=none"])
-    layout = validate(cfg)
-    parts = build_preference_parts(cfg, layout, task_weight=1.0)
-    env = make_navigation(layout, batch_size=10, seed=0)
-    parts.buffer.extend(env.rollout(200, break_when_any_done=False).transpose(0, 1))
+    _, parts, _ = filled_eps_parts([])
     n = args.updates
     one_by_one = one_call = float("inf")
     for _ in range(args.rounds):

@@ -18,15 +18,11 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
+from presample_cost import filled_eps_parts
 from torchrl.data import TensorDictReplayBuffer
 
-from eps_torchrl.envs import make_navigation
-from eps_torchrl.training.config import register_schema, validate
-from eps_torchrl.training.preference_setup import build_preference_parts
+from eps_torchrl.training.config import register_schema
 from eps_torchrl.transforms import ReshapedReward
-
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 class PerSampleReward(ReshapedReward):
@@ -47,13 +43,7 @@ def best_ms(fn, n: int, rounds: int) -> float:
 
 
 def measure(oracle: bool, updates: int, rounds: int) -> dict:
-    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        cfg = compose("eps_sac", overrides=["logger=none", f"oracle={str(oracle).lower()}"])
-    layout = validate(cfg)
-    parts = build_preference_parts(cfg, layout, task_weight=1.0)
-    env = make_navigation(layout, batch_size=10, seed=0)
-    steps = env.rollout(200, break_when_any_done=False).transpose(0, 1)
-    parts.buffer.extend(steps)
+    cfg, parts, steps = filled_eps_parts([f"oracle={str(oracle).lower()}"])
     s = parts.shaping
     surrogate = s.surrogate
     if oracle:
