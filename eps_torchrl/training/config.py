@@ -77,6 +77,8 @@ class RecipeConfig:
     frames: int = 30_000
     device: str = "cpu"
     threads: int = 1  # torch intra-op threads; 1 avoids oversubscription on small machines
+    # glibc: keep freed tensor memory in the heap (no page faults per update; eps_torchrl.utils.heap)
+    keep_freed_memory: bool = True
     run_dir: str = MISSING
     resume: Any = None  # path to a checkpoint (e.g. RUN/checkpoints/last.pt)
     checkpoint_every: int = 5000

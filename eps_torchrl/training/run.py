@@ -38,6 +38,7 @@ from eps_torchrl.training.loggers import make_logger
 from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
 from eps_torchrl.training.sac_update import SACUpdater, make_discrete_sac_loss, make_sac_loss
 from eps_torchrl.utils.atomic import atomic_write
+from eps_torchrl.utils.heap import keep_freed_memory
 
 
 @dataclass
@@ -92,6 +93,8 @@ def prepare_run(cfg: DictConfig) -> RunSetup:
     layout = validate(cfg)
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
     torch.set_num_threads(cfg.threads)
+    if cfg.keep_freed_memory:
+        keep_freed_memory()
     seed_everything(cfg.seed)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

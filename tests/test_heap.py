@@ -1,0 +1,50 @@
+"""keep_freed_memory: freed tensor memory stays mapped, so reallocating it does not page-fault."""
+
+from __future__ import annotations
+
+import platform
+import subprocess
+import sys
+
+import pytest
+
+from eps_torchrl.utils import keep_freed_memory
+
+# Ten 2.6 MB tensors freed together: glibc (by default) trims or unmaps them, and touching the
+# next ten faults every page in again; the minor faults of 20 such steps are printed.
+FAULTS = """
+import resource, sys
+import torch
+from eps_torchrl.utils import keep_freed_memory
+applied = keep_freed_memory() if sys.argv[1] == "keep" else False
+def step():
+    held = [torch.empty(650_000).fill_(1.0) for _ in range(10)]
+    del held
+for _ in range(5):
+    step()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(20):
+    step()
+print(applied, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+glibc = pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's mallopt only")
+
+
+def faults(arm: str) -> tuple[str, int]:
+    out = subprocess.run([sys.executable, "-c", FAULTS, arm], capture_output=True, text=True,
+                         check=True).stdout.split()
+    return out[0], int(out[1])
+
+
+@glibc
+def test_freed_tensors_are_reused_without_page_faults() -> None:
+    default, kept = faults("default"), faults("keep")
+    assert default[0] == "False" and kept[0] == "True"
+    assert default[1] > 10_000  # 20 steps x 10 x 2.6 MB: about 126,000 pages refaulted here
+    assert kept[1] < 100
+
+
+@glibc
+def test_it_can_be_called_again() -> None:
+    assert keep_freed_memory() and keep_freed_memory()
