@@ -10,12 +10,18 @@ import pytest
 
 from eps_torchrl.utils import keep_freed_memory
 
-# Ten 2.6 MB tensors freed together: glibc (by default) trims or unmaps them, and touching the
-# next ten faults every page in again; the minor faults of 20 such steps are printed.
+# Ten 2.6 MB tensors freed together, 20 times; the minor page faults of those steps are printed.
+# glibc's own thresholds move with the allocation history (a fresh process here faulted 126,000
+# pages one time and none the next), so both arms first set the 128 KB thresholds glibc starts
+# with, under which every chunk is unmapped on free and faulted in again; "keep" then calls
+# keep_freed_memory(), which must undo that.
 FAULTS = """
-import resource, sys
+import ctypes, resource, sys
 import torch
 from eps_torchrl.utils import keep_freed_memory
+libc = ctypes.CDLL("libc.so.6")
+libc.mallopt(-1, 128 * 1024)  # M_TRIM_THRESHOLD
+libc.mallopt(-3, 128 * 1024)  # M_MMAP_THRESHOLD
 applied = keep_freed_memory() if sys.argv[1] == "keep" else False
 def step():
     held = [torch.empty(650_000).fill_(1.0) for _ in range(10)]
@@ -41,7 +47,7 @@ def faults(arm: str) -> tuple[str, int]:
 def test_freed_tensors_are_reused_without_page_faults() -> None:
     default, kept = faults("default"), faults("keep")
     assert default[0] == "False" and kept[0] == "True"
-    assert default[1] > 10_000  # 20 steps x 10 x 2.6 MB: about 126,000 pages refaulted here
+    assert default[1] > 100_000  # 20 steps x 10 x 2.6 MB: 127,000 pages refaulted
     assert kept[1] < 100
 
 
