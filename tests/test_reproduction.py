@@ -165,6 +165,36 @@ def test_two_reproductions_compare_claim_by_claim(tmp_path: Path) -> None:
     assert bad.returncode != 0 and "not a reproduction results.json" in bad.stderr
 
 
+def test_two_grids_compare_group_walls_once_per_group(tmp_path: Path) -> None:
+    def grid(name: str, walls: dict[str, tuple[float, list[str]]]) -> Path:
+        for group, (wall, members) in walls.items():
+            for member in members:
+                run = tmp_path / name / "runs" / member
+                run.mkdir(parents=True)
+                stacked = {"members": len(members), "checkpoint": f"/x/runs/{group}.pt"}
+                stacked = stacked if len(members) > 1 else None
+                (run / "eval.json").write_text(json.dumps({"wall_seconds": wall, "stacked_group": stacked}))
+        return tmp_path / name
+
+    sac = ["sac_d1_seed0", "sac_d1_seed1", "sac_d1_seed2"]
+    first = grid("first", {"sac_d1_seed0+1+2_stack3": (600.0, sac),
+                           "policy_shaping_d1_seed0": (30.0, ["policy_shaping_d1_seed0"]),
+                           "eps_d1_seed0_stack5": (1000.0, ["eps_d1_lam0_seed0", "eps_d1_lam1_seed0"])})
+    second = grid("second", {"sac_d1_seed0+1+2_stack3": (500.0, sac),
+                             "policy_shaping_d1_seed0": (20.0, ["policy_shaping_d1_seed0"])})
+    script = REPO / "benchmarks" / "compare_walls.py"
+    args = [str(first), str(second), "--names", "first", "second", "--out", str(tmp_path / "walls.md")]
+    out = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
+                         check=True).stdout
+    assert "2 groups finished in both (1 only in first, 0 only in second)" in out
+    assert "| sac_d1_seed0+1+2_stack3 | 600.0 | 500.0 | 1.20× |" in out  # counted once, not per member
+    assert "| **all 2** | 630.0 | 520.0 | 1.21× |" in out
+    assert json.loads((tmp_path / "walls.json").read_text())["ratio"] == round(630 / 520, 3)
+    (first / "runs" / "sac_d1_seed0" / "eval.json").write_text("{}")
+    bad = subprocess.run([sys.executable, str(script), str(first), str(second)], capture_output=True, text=True)
+    assert bad.returncode != 0 and "sac_d1_seed0/eval.json: not a run's eval.json" in bad.stderr
+
+
 def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:
     runs = plan(["sac", "expected", "eps"], ["d1"], [1.0], [0, 1])
     names = [r.name for r in ready_in_order(runs, set(), set())]
