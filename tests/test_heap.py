@@ -47,8 +47,10 @@ def faults(arm: str) -> tuple[str, int]:
 def test_freed_tensors_are_reused_without_page_faults() -> None:
     default, kept = faults("default"), faults("keep")
     assert default[0] == "False" and kept[0] == "True"
-    assert default[1] > 100_000  # 20 steps x 10 x 2.6 MB: 127,000 pages refaulted
-    assert kept[1] < 100
+    # 20 steps x 10 chunks of 2.6 MB: 127,000 faults here in 4 KB pages; at least one a chunk
+    # even where transparent huge pages back them.
+    assert default[1] >= 200
+    assert kept[1] < 100 and kept[1] * 50 < default[1]
 
 
 @glibc
