@@ -18,10 +18,10 @@ from eps_torchrl.utils import keep_freed_memory
 FAULTS = """
 import ctypes, resource, sys
 import torch
-from eps_torchrl.utils import keep_freed_memory
+from eps_torchrl.utils.heap import M_MMAP_THRESHOLD, M_TRIM_THRESHOLD, keep_freed_memory
 libc = ctypes.CDLL("libc.so.6")
-libc.mallopt(-1, 128 * 1024)  # M_TRIM_THRESHOLD
-libc.mallopt(-3, 128 * 1024)  # M_MMAP_THRESHOLD
+libc.mallopt(M_TRIM_THRESHOLD, 128 * 1024)
+libc.mallopt(M_MMAP_THRESHOLD, 128 * 1024)
 applied = keep_freed_memory() if sys.argv[1] == "keep" else False
 def step():
     held = [torch.empty(650_000).fill_(1.0) for _ in range(10)]

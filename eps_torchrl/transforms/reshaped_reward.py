@@ -179,8 +179,10 @@ class ReshapedReward(Transform):
     def raw_u(self, td: TensorDictBase) -> torch.Tensor:
         """``u`` of each transition of ``td``: its stored value, else the surrogate's (shape ``td``'s)."""
         stored = td.get(SURROGATE, None)
-        if stored is not None:
-            return stored
+        return stored if stored is not None else self._surrogate_u(td)
+
+    def _surrogate_u(self, td: TensorDictBase) -> torch.Tensor:
+        """The surrogate's ``u`` of each transition of ``td``, shaped like ``td``."""
         return self.surrogate(td["observation"], td["action"]).reshape(td.shape)
 
     @torch.no_grad()
@@ -197,17 +199,14 @@ class ReshapedReward(Transform):
             return
         data = storage[: storage.shape[0]]
         flat = data.reshape(-1)
-        u = torch.cat([self.surrogate(chunk["observation"], chunk["action"]).reshape(-1)
-                       for chunk in flat.split(REFRESH_CHUNK)])
+        u = torch.cat([self._surrogate_u(chunk) for chunk in flat.split(REFRESH_CHUNK)])
         storage.set(slice(0, data.shape[0]), TensorDict({SURROGATE: u.reshape(data.shape)}, data.shape),
                     set_cursor=False)
 
     @torch.no_grad()
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         # Called by the replay buffer's extend: store u of the transitions that enter it.
-        u = self.surrogate(tensordict["observation"], tensordict["action"])
-        tensordict.set(SURROGATE, u.reshape(tensordict.shape))
-        return tensordict
+        return tensordict.set(SURROGATE, self._surrogate_u(tensordict))
 
     @torch.no_grad()
     def shaped_reward(self, td: TensorDictBase) -> torch.Tensor:
