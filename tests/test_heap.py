@@ -1,4 +1,5 @@
-"""keep_freed_memory: freed tensor memory stays mapped, so reallocating it does not page-fault."""
+"""keep_freed_memory: freed tensor memory stays mapped, so reallocating it does not page-fault;
+peak_resident_mb: the peak a run reports in eval.json."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import sys
 
 import pytest
 
-from eps_torchrl.utils import keep_freed_memory
+from eps_torchrl.utils import keep_freed_memory, peak_resident_mb
 
 # Ten 2.6 MB tensors freed together, 20 times; the minor page faults of those steps are printed.
 # glibc's own thresholds move with the allocation history (a fresh process here faulted 126,000
@@ -56,3 +57,22 @@ def test_freed_tensors_are_reused_without_page_faults() -> None:
 @glibc
 def test_it_can_be_called_again() -> None:
     assert keep_freed_memory() and keep_freed_memory()
+
+
+# The peak before and after touching 400 MiB (fill_ writes every page, so all of it is resident).
+PEAK = """
+import torch
+from eps_torchrl.utils import peak_resident_mb
+before = peak_resident_mb()
+held = torch.empty(100 * 2**20).fill_(1.0)
+print(before, peak_resident_mb())
+"""
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="no resource module")
+def test_peak_resident_counts_touched_memory_in_mib() -> None:
+    before, after = map(float, subprocess.run([sys.executable, "-c", PEAK], capture_output=True,
+                                              text=True, check=True).stdout.split())
+    assert 50 < before < after  # torch alone holds tens of MiB
+    assert after - before == pytest.approx(400, abs=40)  # MiB, not KiB or bytes
+    assert peak_resident_mb() >= before  # this process has imported torch too

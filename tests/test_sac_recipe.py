@@ -36,8 +36,9 @@ def test_tiny_run_writes_the_recipe_contract(tmp_path: Path, logger: str) -> Non
     saved = json.loads((run / "eval.json").read_text())
     assert saved == result
     for key in ("method", "domain", "seed", "frames", "return_mean", "return_std",
-                "success_rate", "failure_rate", "episodes", "wall_seconds"):
+                "success_rate", "failure_rate", "episodes", "wall_seconds", "peak_rss_mb"):
         assert key in saved
+    assert saved["peak_rss_mb"] > 50  # MiB: this process holds torch and the run
     assert saved["method"] == "sac" and saved["domain"] == "d1" and saved["frames"] == 400
     assert saved["episodes"] == 8 and 0.0 <= saved["success_rate"] <= 1.0
     episodes = load_eval_trajectories(run / "eval_trajectories.pt")

@@ -182,6 +182,7 @@ def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
     assert "eps d1 lam 1.0 seed 0" in done.stdout
     result = json.loads((tmp_path / "l1" / "eval.json").read_text())
     assert result["lam"] == 1.0 and result["stacked_group"]["members"] == 2
+    assert result["peak_rss_mb"] > 50  # MiB, the group process's
     bad = subprocess.run([*cmd, "resume=x.pt"], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert bad.returncode == 2 and "resume='x.pt'" in bad.stderr
     web = subprocess.run([*cmd, "human=web"], capture_output=True, text=True, cwd=REPO, timeout=300)

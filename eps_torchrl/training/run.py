@@ -38,7 +38,7 @@ from eps_torchrl.training.loggers import make_logger
 from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
 from eps_torchrl.training.sac_update import SACUpdater, make_discrete_sac_loss, make_sac_loss
 from eps_torchrl.utils.atomic import atomic_write
-from eps_torchrl.utils.heap import keep_freed_memory
+from eps_torchrl.utils.heap import keep_freed_memory, peak_resident_mb
 
 
 @dataclass
@@ -232,7 +232,10 @@ def write_results(
     setup: RunSetup, cfg: DictConfig, metrics: dict[str, float], episodes: TensorDictBase,
     extra: dict[str, Any], measure: Callable[[TensorDictBase], dict[str, float]] | None = None,
 ) -> dict[str, Any]:
-    """Writes a run's eval.json, eval_trajectories.pt and paths.png from its evaluation episodes."""
+    """Writes a run's eval.json, eval_trajectories.pt and paths.png from its evaluation episodes.
+
+    ``peak_rss_mb`` in eval.json is this process's peak resident memory when it is written.
+    """
     metrics = dict(metrics)
     paths = episode_paths(episodes) if isinstance(setup.layout, Layout) else None  # driving: no map
     if paths is not None and setup.layout.pit is not None:
@@ -240,6 +243,9 @@ def write_results(
     if measure is not None:
         metrics.update(measure(episodes))
     counts = {k: extra[k] for k in ("frames", "updates", "wall_seconds") if k in extra}
+    # The process's peak so far: a grid task's (one run or one stacked group per process), and
+    # since its last start when it resumed.
+    counts["peak_rss_mb"] = peak_resident_mb()
     result: dict[str, Any] = {  # counts first, then measures, then the method's own keys
         "method": cfg.method, "domain": setup.layout.name, "seed": cfg.seed,
         **counts, **metrics, **{k: v for k, v in extra.items() if k not in counts},

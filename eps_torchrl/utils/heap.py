@@ -38,3 +38,17 @@ def keep_freed_memory() -> bool:
     # mallopt returns 1 on success, 0 for a value glibc refuses.
     return bool(libc.mallopt(M_TRIM_THRESHOLD, ctypes.c_int(TRIM_BYTES))
                 and libc.mallopt(M_MMAP_THRESHOLD, ctypes.c_int(MMAP_BYTES)))
+
+
+def peak_resident_mb() -> float | None:
+    """This process's peak resident memory so far, in MiB (``getrusage``'s ``ru_maxrss``).
+
+    With the freed memory kept (above), the resident size stays near its peak, so this is
+    what a run holds of the machine. ``None`` where ``resource`` does not exist (Windows).
+    """
+    try:
+        import resource
+    except ImportError:  # Windows
+        return None
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # Linux: KiB; macOS: bytes
+    return round(peak / (1 << 20 if platform.system() == "Darwin" else 1 << 10), 1)

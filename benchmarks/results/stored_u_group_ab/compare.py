@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-VOLATILE = {"wall_seconds", "stacked_group", "run_dir"}  # differ by construction (time, paths)
+VOLATILE = {"wall_seconds", "peak_rss_mb", "stacked_group", "run_dir"}  # differ by construction (time, paths)
 
 
 def compare(old: Path, new: Path) -> dict:
