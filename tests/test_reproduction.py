@@ -195,6 +195,30 @@ def test_two_grids_compare_group_walls_once_per_group(tmp_path: Path) -> None:
     assert bad.returncode != 0 and "sac_d1_seed0/eval.json: not a run's eval.json" in bad.stderr
 
 
+def test_budget_sensitivity_counts_runs_that_arrive_only_later(tmp_path: Path) -> None:
+    def curve(run: str, points: list[tuple[int, float, float]]) -> None:
+        folder = tmp_path / "runs" / run
+        folder.mkdir(parents=True)
+        (folder / "learning_curve.json").write_text(json.dumps(
+            [{"frames": f, "success_rate": s, "return_mean": r} for f, s, r in points]))
+
+    curve("eps_oracle_d1_lam3_seed0", [(20000, 0.0, -40.0), (10000, 0.0, -45.0), (30000, 1.0, 137.0)])
+    curve("eps_oracle_d1_lam1_seed0", [(10000, 1.0, 139.0), (20000, 1.0, 140.5), (30000, 0.0, -30.0)])
+    curve("sac_d1_seed0", [(10000, 1.0, 138.0), (20000, 1.0, 140.5), (30000, 1.0, 141.0)])
+    script = REPO / "benchmarks" / "budget_sensitivity.py"
+    out = subprocess.run([sys.executable, str(script), str(tmp_path), "--out", str(tmp_path / "b.md")],
+                         capture_output=True, text=True, check=True).stdout
+    # columns: runs, same arrival, arrive only later, lose it later, return within 2
+    assert "| eps_oracle | 10,000 | 30,000 | 2 | 0 | 1 | 1 | 0 |" in out  # frames sorted first
+    assert "| eps_oracle | 20,000 | 30,000 | 2 | 0 | 1 | 1 | 0 |" in out
+    assert "| sac | 10,000 | 30,000 | 1 | 1 | 0 | 0 | 0 |" in out
+    assert "| sac | 20,000 | 30,000 | 1 | 1 | 0 | 0 | 1 |" in out
+    assert json.loads((tmp_path / "b.json").read_text())["rows"][0]["arrive_only_later"] == 1
+    (tmp_path / "runs" / "sac_d1_seed0" / "learning_curve.json").write_text('[{"frames": 1}]')
+    bad = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True)
+    assert bad.returncode != 0 and "sac_d1_seed0/learning_curve.json: not a learning curve" in bad.stderr
+
+
 def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:
     runs = plan(["sac", "expected", "eps"], ["d1"], [1.0], [0, 1])
     names = [r.name for r in ready_in_order(runs, set(), set())]
