@@ -14,7 +14,11 @@ times each stacked update under CPU autocast to bfloat16 (fp32 weights and Adam;
 in bf16, which CPUs with AMX or AVX512-BF16 run several times faster). With ``--fused`` it
 also times each stacked update with PyTorch's fused Adam (what ``RunGroup`` trains with).
 
+With ``--keep-freed-memory`` it first calls ``eps_torchrl.utils.keep_freed_memory()``, as every
+recipe does (without it glibc's page faults weigh on the larger K; ``heap_cost.py``).
+
     python benchmarks/stacked_sac_cost.py [--widths 64 256] [--runs 1 5 15] [--threads 1] [--bf16] [--fused]
+        [--keep-freed-memory]
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from sac_update import BATCH, OBS, random_batches
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
 from eps_torchrl.training.stacked_sac import StackedSACUpdater
+from eps_torchrl.utils import keep_freed_memory
 
 
 def stacked_updater(runs: int, width: int, spec, bf16: bool, fused: bool = False) -> StackedSACUpdater:
@@ -64,8 +69,11 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--bf16", action="store_true", help="also time the stacked updates in bf16 autocast")
     ap.add_argument("--fused", action="store_true", help="also time the stacked updates with fused Adam")
+    ap.add_argument("--keep-freed-memory", action="store_true",
+                    help="keep freed memory in the heap, as the recipes do")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/stacked_sac_cost.json"))
     args = ap.parse_args()
+    kept = keep_freed_memory() if args.keep_freed_memory else False
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     spec = make_navigation("d1").action_spec_unbatched
@@ -89,6 +97,7 @@ def main() -> None:
     reference = f"recipe_w{max(args.widths)}"
     result = {
         "threads": args.threads, "batch": BATCH, "bf16": args.bf16, "fused": args.fused,
+        "keep_freed_memory": kept,
         "load_average_1min": {"before": round(load_before, 2), "after": round(os.getloadavg()[0], 2)},
         "widths": args.widths, "runs": args.runs,
         "ms_per_run_update": {k: round(v, 3) for k, v in best.items()},
