@@ -59,20 +59,25 @@ def test_it_can_be_called_again() -> None:
     assert keep_freed_memory() and keep_freed_memory()
 
 
-# The peak before and after touching 400 MiB (fill_ writes every page, so all of it is resident).
+# The resident size now (Linux's VmRSS) and the peak after touching 1 GiB more (fill_ writes every
+# page). The peak is a high-water mark, so importing torch may have set it above the resident size
+# now; 1 GiB more is far above any such transient, and the peak must then be now + 1 GiB.
 PEAK = """
 import torch
 from eps_torchrl.utils import peak_resident_mb
-before = peak_resident_mb()
-held = torch.empty(100 * 2**20).fill_(1.0)
-print(before, peak_resident_mb())
+def resident_mb():
+    line = next(x for x in open("/proc/self/status") if x.startswith("VmRSS:"))
+    return int(line.split()[1]) / 1024
+now = resident_mb()
+held = torch.empty(256 * 2**20).fill_(1.0)
+print(now, peak_resident_mb())
 """
 
 
-@pytest.mark.skipif(sys.platform == "win32", reason="no resource module")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/status")
 def test_peak_resident_counts_touched_memory_in_mib() -> None:
-    before, after = map(float, subprocess.run([sys.executable, "-c", PEAK], capture_output=True,
-                                              text=True, check=True).stdout.split())
-    assert 50 < before < after  # torch alone holds tens of MiB
-    assert after - before == pytest.approx(400, abs=40)  # MiB, not KiB or bytes
-    assert peak_resident_mb() >= before  # this process has imported torch too
+    now, peak = map(float, subprocess.run([sys.executable, "-c", PEAK], capture_output=True,
+                                          text=True, check=True).stdout.split())
+    assert now > 50  # MiB: torch alone holds tens of them
+    assert peak - now == pytest.approx(1024, abs=64)  # MiB, not KiB or bytes
+    assert peak_resident_mb() > 50  # this process has imported torch too
