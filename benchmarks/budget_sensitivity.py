@@ -3,10 +3,11 @@
 The grid's time is its frames: every run trains ``frames`` (30,000) steps. A run's
 ``learning_curve.json`` holds the deterministic evaluation made every ``eval.every`` frames, so
 a grid already trained says what it would have reported at a smaller budget, had it stopped
-there (the same runs: the queries and refits before that frame are the same). Per method and
-earlier frame count it counts the runs whose arrival (success >= 50 %) is the same as at their
-last evaluation, those that arrive only later (a shorter budget loses them) and those that
-arrived earlier and lost it, and the runs whose return is within ``--tolerance`` of their last.
+there (nothing before that frame depends on the budget, which training uses only to stop the
+collector). Per method and earlier frame count it counts the runs whose arrival (success >=
+50 %) is the same as at their last evaluation, those that arrive only later (a shorter budget
+loses them), those that arrived earlier and lost it, and the runs whose return is within
+``--tolerance`` of their last.
 
     python benchmarks/budget_sensitivity.py runs/grid_full --out benchmarks/results/budget_sensitivity.md
 """
@@ -32,9 +33,11 @@ def curves(grid: Path) -> dict[str, list[dict]]:
             curve = json.loads(path.read_text())
             if not curve:
                 raise ValueError("no evaluations")
-            found[path.parent.name] = sorted(curve, key=lambda r: r["frames"])
             for point in curve:
-                point["success_rate"], point["return_mean"]  # noqa: B018 (KeyError if missing)
+                missing = {"frames", "success_rate", "return_mean"} - point.keys()
+                if missing:
+                    raise KeyError(f"an evaluation lacks {sorted(missing)}")
+            found[path.parent.name] = sorted(curve, key=lambda r: r["frames"])
         except (ValueError, KeyError, TypeError) as err:
             raise SystemExit(f"{path}: not a learning curve ({err!r})") from err
     if not found:
