@@ -19,6 +19,7 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
+from eps_torchrl.reproduction import METHODS
 from eps_torchrl.utils import atomic_write
 
 
@@ -46,8 +47,12 @@ def curves(grid: Path) -> dict[str, list[dict]]:
 
 
 def method_of(run: str) -> str:
-    """``eps_oracle_d1_lam3_seed0 -> eps_oracle`` (the grid's run names: method_domain_...)."""
-    return run[: run.index("_d")]
+    """``eps_oracle_d1_lam3_seed0 -> eps_oracle``: the longest grid method the name starts with
+    (``Run.name`` is ``method_domain...``; ``eps`` is also a prefix of ``eps_oracle``)."""
+    found = [m for m in METHODS if run.startswith(m + "_")]
+    if not found:
+        raise SystemExit(f"{run}: not a grid run's name; allowed: one that starts with one of {list(METHODS)}")
+    return max(found, key=len)
 
 
 def sensitivity(found: dict[str, list[dict]], tolerance: float) -> list[dict]:

@@ -30,7 +30,7 @@ from eps_torchrl.reproduction.grid import Run  # noqa: E402
 
 COLUMNS = ("return_mean", "success_rate", "failure_rate", "explicability", "win_rate_vs_sac",
            "pit_clearance", "path_distance_to_sac", "path_distance_to_expected", "preference_accuracy",
-           "wall_seconds", "peak_rss_mb")  # peak_rss_mb: the process's, shared by a stacked group
+           "wall_seconds", "peak_rss_mb")  # peak_rss_mb: the (group) process's when eval.json was written
 COLOURS = {"sac": "tab:blue", "expected": "tab:purple", "drlhp": "tab:orange", "eps": "tab:green",
            "eps_oracle": "darkgreen", "eps_unbiased": "tab:olive", "policy_shaping": "tab:red"}
 CURVE_STYLES = {"sac": "-", "eps": "--", "eps_unbiased": ":"}  # curves that coincide stay visible
