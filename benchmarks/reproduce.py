@@ -11,6 +11,7 @@ stopped call's too), so ``results.json`` gives the grid's time over all its call
     python benchmarks/reproduce.py --domains d1 --seeds 0 --lams 0 1 --frames 6000 --local
     python benchmarks/reproduce.py --stack --bf16    # each lambda sweep of EPS as one stacked group
     python benchmarks/reproduce.py --stack --stack-seeds --bf16   # and each domain's seeds of the rest
+                                     # (--bf16: bf16 where the CPU has bf16 instructions, else fp32)
     python benchmarks/reproduce.py --stack --stack-seeds --bf16 --report progress/   # its runs so far
 
 ``--report DIR`` trains nothing: it writes the table, results.json and figures of the runs
@@ -44,6 +45,7 @@ from eps_torchrl.reproduction import (
     with_reference_explicability,
 )
 from eps_torchrl.utils.atomic import atomic_write
+from eps_torchrl.utils.cpu import BF16_MODES, cpu_record
 
 RESULTS = Path(__file__).resolve().parent / "results" / "reproduce"
 
@@ -67,7 +69,9 @@ def main() -> None:
     ap.add_argument("--stack-seeds", action="store_true",
                     help="train each domain's seeds of SAC, the expected policy, DRLHP and unbiased EPS "
                          "as one stacked group")
-    ap.add_argument("--bf16", action="store_true", help="the stacked groups' update in bf16 autocast")
+    ap.add_argument("--bf16", nargs="?", const="auto", default="off", choices=BF16_MODES,
+                    help="the stacked groups' update in bf16 autocast: auto (the bare flag) where the "
+                         "CPU has bf16 instructions (fp32 elsewhere, where bf16 is slower), on, off")
     ap.add_argument("--report", type=Path, metavar="DIR",
                     help="train nothing: write the table, results.json and figures of the runs of this "
                          "grid that have finished so far into DIR (the grid's own files are left alone)")
@@ -86,7 +90,8 @@ def main() -> None:
     already = sum((root / r.name / "eval.json").is_file() for r in runs)
     print(f"{len(runs)} runs, {already} already finished; logs in {root}", flush=True)
     start = time.perf_counter()
-    clock = GridClock(args.out / "grid_clock.json", note={"finished_before": already}).start()
+    cpu = cpu_record()  # each call's machine: a grid resumed elsewhere runs at another pace
+    clock = GridClock(args.out / "grid_clock.json", note={"finished_before": already, "cpu": cpu}).start()
     bar = tqdm(total=len(runs), initial=0, unit="run")
 
     def progress(run, result) -> None:
@@ -102,7 +107,8 @@ def main() -> None:
     bar.close()
     total = clock.stop()
     write_report(runs, results, root, args.out, grid | {
-        "finished_before": already, "wall_seconds_this_call": round(time.perf_counter() - start, 1),
+        "finished_before": already, "cpu_this_call": cpu,
+        "wall_seconds_this_call": round(time.perf_counter() - start, 1),
         "wall_seconds_all_calls": total, "calls": len(clock.calls)})
 
 

@@ -9,7 +9,9 @@ process and on the same kind of batches:
   ``recipes/stacked.py`` and ``reproduce.py --stack`` train with; at K=1 it is bit for bit
   the recipe's update), for each K in ``--runs``.
 
-It reports milliseconds per *run*-update (a stacked call's time / K). With ``--bf16`` it also
+It reports milliseconds per *run*-update (a stacked call's time / K), with the CPU it ran on
+(``eps_torchrl.utils.cpu.cpu_record``) and a bare batched matmul's GFLOP/s in fp32 and bf16
+(bf16 pays only on CPUs with bf16 instructions). With ``--bf16`` it also
 times each stacked update under CPU autocast to bfloat16 (fp32 weights and Adam; the matmuls
 in bf16, which CPUs with AMX or AVX512-BF16 run several times faster). With ``--fused`` it
 also times each stacked update with PyTorch's fused Adam (what ``RunGroup`` trains with).
@@ -36,6 +38,7 @@ from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
 from eps_torchrl.training.stacked_sac import StackedSACUpdater
 from eps_torchrl.utils import keep_freed_memory
+from eps_torchrl.utils.cpu import cpu_record
 
 
 def stacked_updater(runs: int, width: int, spec, bf16: bool, fused: bool = False) -> StackedSACUpdater:
@@ -57,6 +60,17 @@ def ms_per_call(fn, batches: list, warmup: int) -> float:
     for b in batches[warmup:]:
         fn(b)
     return (time.perf_counter() - t0) / (len(batches) - warmup) * 1e3
+
+
+def bmm_gflops(dtype: torch.dtype, repeats: int = 100) -> float:
+    """GFLOP/s of a bare ``[10, 256, 256]`` batched matmul: what this CPU's kernels give the update."""
+    a, b = torch.randn(10, 256, 256, dtype=dtype), torch.randn(10, 256, 256, dtype=dtype)
+    for _ in range(10):
+        torch.bmm(a, b)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        torch.bmm(a, b)
+    return round(10 * 2 * 256 ** 3 * repeats / (time.perf_counter() - t0) / 1e9, 1)
 
 
 def main() -> None:
@@ -96,10 +110,11 @@ def main() -> None:
             best[name] = min(best[name], ms_per_call(fn, data, args.warmup) / runs)
     reference = f"recipe_w{max(args.widths)}"
     result = {
-        "threads": args.threads, "batch": BATCH, "bf16": args.bf16, "fused": args.fused,
+        "cpu": cpu_record(), "threads": args.threads, "batch": BATCH, "bf16": args.bf16, "fused": args.fused,
         "keep_freed_memory": kept,
         "load_average_1min": {"before": round(load_before, 2), "after": round(os.getloadavg()[0], 2)},
         "widths": args.widths, "runs": args.runs,
+        "bmm_gflops": {"fp32": bmm_gflops(torch.float32), "bf16": bmm_gflops(torch.bfloat16)},
         "ms_per_run_update": {k: round(v, 3) for k, v in best.items()},
         f"speedup_vs_{reference}": {k: round(best[reference] / v, 2) for k, v in best.items()},
     }

@@ -9,7 +9,9 @@ every member. Each member writes the outputs its recipe writes alone, in its own
 records the group under ``stacked_group``. The group checkpoint (``--checkpoint``, by default in
 the first member's parent folder) makes a stopped group resume when the same command is rerun.
 Members must share the schedule (frames, batches, updates per frame, eval and checkpoint
-cadence). ``--bf16`` runs the stacked update's forward in bfloat16 autocast on CPUs that have it.
+cadence). ``--bf16`` runs the stacked update's forward in bfloat16 autocast where the CPU has
+bf16 instructions (AMX or AVX512-BF16) and in fp32 elsewhere, where bf16 is slower
+(``--bf16 on`` forces it, ``--bf16 off`` is the default; ``eps_torchrl.utils.cpu``).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from eps_torchrl.training.group import GroupError, RunGroup
 from eps_torchrl.training.preference_run import build_preference_run, summary_line
 from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.stacked_sac import StackedSACError
+from eps_torchrl.utils.cpu import BF16_MODES, cpu_record, resolve_bf16
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 BUILDERS: dict[str, Callable[[DictConfig], BuiltRun]] = {
@@ -63,7 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("recipe", choices=sorted(BUILDERS))
     ap.add_argument("--member", action="append", required=True, help="one run's overrides")
     ap.add_argument("--checkpoint", type=Path, help="group checkpoint (default: beside the runs)")
-    ap.add_argument("--bf16", action="store_true", help="stacked update in bfloat16 autocast")
+    ap.add_argument("--bf16", nargs="?", const="auto", default="off", choices=BF16_MODES,
+                    help="stacked update in bfloat16 autocast: auto (the bare flag) where the CPU has "
+                         "bf16 instructions, on always, off (default) never")
     args = ap.parse_args(own)
     try:
         cfgs = member_configs(args.recipe, args.member, common)
@@ -75,7 +80,11 @@ def main(argv: list[str] | None = None) -> int:
                 raise ConfigError(f"human={c.human.kind!r} in a stacked group: every member would wait "
                                   "for people in turn; allowed: synthetic humans (run web labelling alone)")
         runs = [BUILDERS[args.recipe](c) for c in cfgs]  # each seeds, then builds its nets
-        group = RunGroup(runs, args.checkpoint or default_checkpoint(cfgs), bf16=args.bf16)
+        bf16 = resolve_bf16(args.bf16)
+        if args.bf16 == "auto":
+            print(f"bf16 auto: {'bf16' if bf16 else 'fp32'} (native bf16: {bf16}; "
+                  f"{cpu_record()['model']})", flush=True)
+        group = RunGroup(runs, args.checkpoint or default_checkpoint(cfgs), bf16=bf16)
         group.train()
         results = group.finish()
     except (ConfigError, CheckpointError, GroupError, StackedSACError, HydraException,

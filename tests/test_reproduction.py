@@ -315,6 +315,7 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     finished = json.loads((tmp_path / "results.json").read_text())["summary"]["grid"]
     assert finished["finished_before"] == 6 and finished["calls"] == 1
     assert finished["wall_seconds_all_calls"] >= 0
+    assert finished["cpu_this_call"]["model"] and isinstance(finished["cpu_this_call"]["native_bf16"], bool)
 
 
 def test_stacking_makes_each_lambda_sweep_one_task() -> None:
@@ -364,9 +365,10 @@ def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path
 
 def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -> None:
     runs = plan(["sac"], ["d1"], [1.0], [0, 1], root=tmp_path, extra=TINY)
-    results = run_local(runs, tmp_path, stack_seeds=True)
+    results = run_local(runs, tmp_path, stack_seeds=True, bf16="on")  # the mode reaches the group
     assert [results[f"sac_d1_seed{s}"]["seed"] for s in (0, 1)] == [0, 1]
     assert all(r["stacked_group"]["members"] == 2 and "explicability" in r for r in results.values())
+    assert all(r["stacked_group"]["bf16"] is True for r in results.values())
     assert results["sac_d1_seed0"]["return_mean"] != results["sac_d1_seed1"]["return_mean"]
     assert (tmp_path / "sac_d1_seed0+1_stack2.log").is_file()
 

@@ -19,6 +19,7 @@ from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.group import GroupError, RunGroup
 from eps_torchrl.training.preference_run import build_preference_run
 from eps_torchrl.training.stacked_sac import StackedSACError, StackedSACUpdater
+from eps_torchrl.utils.cpu import native_bf16
 from tests.helpers import REPO
 
 
@@ -174,7 +175,7 @@ def test_runs_with_different_schedules_or_one_run_dir_are_refused(tmp_path: Path
 
 
 def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
-    cmd = [sys.executable, str(REPO / "recipes" / "stacked.py"), "eps_sac",
+    cmd = [sys.executable, str(REPO / "recipes" / "stacked.py"), "eps_sac", "--bf16",
            "--member", f"lam=0 run_dir={tmp_path / 'l0'}", "--member", f"lam=1 run_dir={tmp_path / 'l1'}",
            "--", *TINY, "frames=200", "collect.init_random_frames=100"]
     done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=300)
@@ -182,11 +183,17 @@ def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
     assert "eps d1 lam 1.0 seed 0" in done.stdout
     result = json.loads((tmp_path / "l1" / "eval.json").read_text())
     assert result["lam"] == 1.0 and result["stacked_group"]["members"] == 2
+    # the bare --bf16 is auto: bf16 only where this CPU has bf16 instructions
+    assert result["stacked_group"]["bf16"] is native_bf16()
+    assert f"bf16 auto: {'bf16' if native_bf16() else 'fp32'}" in done.stdout
     assert result["peak_rss_mb"] > 50  # MiB, the group process's
     bad = subprocess.run([*cmd, "resume=x.pt"], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert bad.returncode == 2 and "resume='x.pt'" in bad.stderr
     web = subprocess.run([*cmd, "human=web"], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert web.returncode == 2 and "human='web' in a stacked group" in web.stderr
+    mode = subprocess.run([cmd[0], cmd[1], "eps_sac", "--bf16", "maybe", *cmd[4:]], capture_output=True,
+                          text=True, cwd=REPO, timeout=300)
+    assert mode.returncode == 2 and "'maybe'" in mode.stderr and "'auto', 'on', 'off'" in mode.stderr
     typo = subprocess.run([*cmd, "lamda=2"], capture_output=True, text=True, cwd=REPO, timeout=300)
     assert typo.returncode == 2 and "lamda" in typo.stderr and "Traceback" not in typo.stderr
 

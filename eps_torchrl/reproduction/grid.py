@@ -146,12 +146,13 @@ def tasks(runs: Sequence[Run], stack: bool = False, stack_seeds: bool = False) -
     return [Task(tuple(g)) for g in groups.values()]
 
 
-def execute_task(task: Task, root: Path, logger: str = "csv", bf16: bool = False) -> dict[str, dict[str, Any]]:
+def execute_task(task: Task, root: Path, logger: str = "csv", bf16: str = "off") -> dict[str, dict[str, Any]]:
     """Runs a task's unfinished runs (a group when more than one); returns every run's eval.json.
 
     A stopped group resumes from its group checkpoint. Without one, an unfinished run that has
     its own checkpoint (a lone run stopped half-way, or a group stopped while writing its
-    members' outputs) finishes alone from it; the others train as a new group.
+    members' outputs) finishes alone from it; the others train as a new group. ``bf16`` is
+    ``recipes/stacked.py``'s ``--bf16`` mode (``auto``, ``on`` or ``off``).
     """
     pending = [r for r in task.runs if not (root / r.name / "eval.json").is_file()]
     if not pending:
@@ -171,7 +172,7 @@ def execute_task(task: Task, root: Path, logger: str = "csv", bf16: bool = False
                 raise ValueError(f"{r.name}: an override holds a space ({list(r.overrides)}); "
                                  "stacked members take space-separated overrides")
             cmd += ["--member", " ".join([*r.overrides, f"run_dir={root / r.name}", f"logger={logger}"])]
-        _call([*cmd, "--bf16"] if bf16 else cmd, root / f"{task.name}.log", task.name)
+        _call([*cmd, "--bf16", bf16] if bf16 != "off" else cmd, root / f"{task.name}.log", task.name)
     return _results(task, root)
 
 
@@ -187,7 +188,7 @@ def _call(cmd: list[str], log_path: Path, name: str) -> None:
 
 
 def run_local(runs: Sequence[Run], root: Path, progress: Callable[[Run, dict], None] | None = None,
-              logger: str = "csv", stack: bool = False, bf16: bool = False,
+              logger: str = "csv", stack: bool = False, bf16: str = "off",
               stack_seeds: bool = False) -> dict[str, dict[str, Any]]:
     """Runs the grid one task after another in this process's order (prerequisites come first)."""
     results: dict[str, dict[str, Any]] = {}
@@ -207,7 +208,7 @@ def ready_in_order(runs: Sequence[Run | Task], finished: set[str], started: set[
 
 def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_cpus: int | None = None,
                progress: Callable[[Run, dict], None] | None = None, logger: str = "csv",
-               stack: bool = False, bf16: bool = False, stack_seeds: bool = False) -> dict[str, dict[str, Any]]:
+               stack: bool = False, bf16: str = "off", stack_seeds: bool = False) -> dict[str, dict[str, Any]]:
     """Runs the grid on Ray, one task (one CPU) per run or stacked group, at most one per CPU in flight.
 
     A free CPU takes the first task in plan order whose prerequisites have finished. Handing

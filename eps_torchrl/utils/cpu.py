@@ -1,0 +1,62 @@
+"""What this CPU is, and whether bfloat16 matmuls pay on it.
+
+bf16 autocast is a speed-up only where the CPU multiplies bf16 natively (AMX or AVX512-BF16):
+on such a CPU a ``[10, 256, 256]`` bf16 ``bmm`` ran at about 700 GFLOP/s, but on a Xeon with
+AVX512 and no bf16 instructions (this project's machines are not all alike) the same bmm ran
+at 16 GFLOP/s against 64 in fp32, and a stacked 5-member bf16 SAC update took 2.7x its fp32
+time (``benchmarks/results/cpu_without_bf16/``). So ``--bf16`` means ``auto``: bf16 where it is
+native, fp32 elsewhere. Hand-written: torch reports its kernels' ISA level
+(``torch.backends.cpu.get_cpu_capability``) but not whether the CPU has bf16 instructions.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+from pathlib import Path
+
+import torch
+
+BF16_MODES = ("auto", "on", "off")
+NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")  # /proc/cpuinfo names of the instructions
+
+
+def _cpuinfo(path: Path = Path("/proc/cpuinfo")) -> dict[str, str]:
+    """The first processor's fields of ``/proc/cpuinfo`` (empty where there is none)."""
+    try:
+        text = path.read_text()
+    except OSError:
+        return {}
+    fields: dict[str, str] = {}
+    for line in text.split("\n\n")[0].splitlines():
+        key, sep, value = line.partition(":")
+        if sep:
+            fields[key.strip()] = value.strip()
+    return fields
+
+
+def cpu_flags(path: Path = Path("/proc/cpuinfo")) -> frozenset[str]:
+    """The CPU's feature flags as Linux names them (empty off Linux)."""
+    return frozenset(_cpuinfo(path).get("flags", "").split())
+
+
+def native_bf16(flags: frozenset[str] | None = None) -> bool:
+    """Whether the CPU has bf16 matmul instructions (AMX-BF16 or AVX512-BF16)."""
+    flags = cpu_flags() if flags is None else flags
+    return any(f in flags for f in NATIVE_BF16_FLAGS)
+
+
+def resolve_bf16(mode: str, flags: frozenset[str] | None = None) -> bool:
+    """``--bf16``'s mode as a yes or no: ``on``, ``off``, or ``auto`` (on where bf16 is native)."""
+    if mode not in BF16_MODES:
+        raise ValueError(f"bf16={mode!r} is not allowed; allowed: {', '.join(BF16_MODES)}")
+    return mode == "on" or (mode == "auto" and native_bf16(flags))
+
+
+def cpu_record(path: Path = Path("/proc/cpuinfo")) -> dict[str, object]:
+    """What a timing was measured on: model, cores, torch's kernel level and native bf16."""
+    info = _cpuinfo(path)
+    flags = frozenset(info.get("flags", "").split())
+    return {"model": info.get("model name") or platform.processor() or platform.machine(),
+            "cores": os.cpu_count(), "torch_capability": torch.backends.cpu.get_cpu_capability(),
+            "native_bf16": native_bf16(flags)}
