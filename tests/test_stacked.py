@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,7 @@ from test_eps_recipe import TINY, config, eps  # the EPS recipe's tiny budget an
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
+from eps_torchrl.training import group as group_module
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.group import GroupError, RunGroup
 from eps_torchrl.training.preference_run import build_preference_run
@@ -224,3 +226,16 @@ def test_a_sac_group_logs_each_member_to_its_own_wandb_run(tmp_path: Path) -> No
         assert json.loads((tmp_path / f"s{seed}" / "eval.json").read_text())["seed"] == seed
         (run,) = (tmp_path / f"s{seed}" / "wandb").glob("offline-run-*")
         assert list(run.glob("*.wandb"))
+
+
+def test_bf16_on_a_cpu_without_bf16_instructions_warns(tmp_path: Path, monkeypatch) -> None:
+    run = build_preference_run(config(tmp_path / "a"), eps.TASK_WEIGHT)
+    monkeypatch.setattr(group_module, "native_bf16", lambda: False)
+    with pytest.warns(UserWarning, match="without bf16 instructions"):
+        RunGroup([run], tmp_path / "g.pt", bf16=True)
+    monkeypatch.setattr(group_module, "native_bf16", lambda: True)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        RunGroup([run], tmp_path / "g.pt", bf16=True)
+        RunGroup([run], tmp_path / "g.pt", bf16=False)
+    assert not [w for w in seen if "bf16" in str(w.message)]

@@ -33,6 +33,7 @@ from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.sac_update import METRIC_NAMES
 from eps_torchrl.training.stacked_sac import StackedSACUpdater
 from eps_torchrl.utils.atomic import atomic_write
+from eps_torchrl.utils.cpu import native_bf16
 
 SCHEDULE = ("frames", "frames_per_batch", "init_random_frames", "updates_per_frame", "eval_every",
             "checkpoint_every")
@@ -49,7 +50,8 @@ class RunGroup:
         runs: built recipe runs (``build_sac_run``, ``build_preference_run``) with the same
             schedule; their own ``resume=`` is not used (the group checkpoint is).
         checkpoint: the group checkpoint file; if it exists, training resumes from it.
-        bf16: the stacked update's forward in CPU bfloat16 autocast.
+        bf16: the stacked update's forward in CPU bfloat16 autocast (warns on a CPU without
+            bf16 instructions, where it is slower; ``eps_torchrl.utils.cpu.resolve_bf16``).
         presample: draw a member's batches for all the updates after one collection in one
             buffer call (uniform with replacement, so the same distribution as one call per
             update, but a different random stream; one call costs a lone run's sampling
@@ -65,6 +67,11 @@ class RunGroup:
             raise GroupError("runs is empty; a group needs at least one run")
         self.runs, self.checkpoint, self.bf16, self.presample = list(runs), Path(checkpoint), bf16, presample
         self.fused_adam = fused_adam
+        if bf16 and not native_bf16():
+            warnings.warn("bf16=True on a CPU without bf16 instructions (no amx_bf16 or avx512_bf16): "
+                          "the stacked update will be slower than in fp32 (2.58x for a SAC group in "
+                          "benchmarks/results/cpu_without_bf16); recipes/stacked.py --bf16 auto avoids it",
+                          stacklevel=2)
         self.trainers = [r.trainer for r in self.runs]
         dirs = [str(t.run_dir.resolve()) for t in self.trainers]
         if len(set(dirs)) != len(dirs):
