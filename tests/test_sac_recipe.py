@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -112,17 +113,34 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["frames=450"], "frames=450 is not allowed; allowed: a multiple of collect.frames_per_batch=200"),
         (["logger.backend=tensorboardx"], "logger.backend='tensorboardx' is not allowed"),
         (["domain.start=[0,0]"], "start=[0, 0] is in a wall"),
-        (["domain=d9"], "Could not find 'domain/d9'"),
-        (["no_such_key=1"], "no_such_key"),
         (["sac.compile=fastest"], "sac.compile='fastest' is not allowed"),
         (["+no_such_key=1"], "no_such_key is not a config key"),
         (["+sac.no_such_key=1"], "sac.no_such_key is not a config key"),
-        (["frames=abc"], "frames"),
         (["resume=/nonexistent/last.pt"], "checkpoint file does not exist"),
         (["world=dream"], "world='dream' is not allowed; allowed: ['agent', 'human']"),
     ],
 )
 def test_bad_input_fails_before_training(tmp_path: Path, args: list[str], message: str) -> None:
+    """In this process (a CLI call per case cost 7 s of imports); the CLI's own handling of the
+    same errors (one line on stderr, exit 2) is tested below and in the corrupt-checkpoint test."""
+    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
+        cfg = compose("sac", overrides=[f"run_dir={tmp_path / 'run'}", "logger=none", *args])
+    with pytest.raises(ValueError, match=re.escape(message)):
+        sac.train_sac(cfg)
+    assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["domain=d9"], "Could not find 'domain/d9'"),
+        (["no_such_key=1"], "no_such_key"),
+        (["frames=abc"], "frames"),
+        (["frames=0"], "frames=0 is not allowed; allowed: a positive number"),
+    ],
+)
+def test_bad_input_on_the_command_line_fails_before_training(tmp_path: Path, args: list[str],
+                                                             message: str) -> None:
     out = cli(*args, f"run_dir={tmp_path / 'run'}", "logger=none", cwd=tmp_path)
     assert out.returncode != 0
     assert message in out.stderr

@@ -22,7 +22,10 @@ from eps_torchrl.training.group import GroupError, RunGroup
 from eps_torchrl.training.preference_run import build_preference_run
 from eps_torchrl.training.stacked_sac import StackedSACError, StackedSACUpdater
 from eps_torchrl.utils.cpu import native_bf16
-from tests.helpers import REPO
+from tests.helpers import REPO, load_recipe
+
+sys.path.insert(0, str(REPO / "recipes"))  # stacked.py imports its sibling recipes, as run as a script
+stacked = load_recipe("stacked")
 
 
 def updater(seed: int, hidden: tuple[int, ...] = (32, 32)) -> SACUpdater:
@@ -176,7 +179,7 @@ def test_runs_with_different_schedules_or_one_run_dir_are_refused(tmp_path: Path
         RunGroup([a, c], tmp_path / "g.pt")
 
 
-def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
+def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path, capsys) -> None:
     cmd = [sys.executable, str(REPO / "recipes" / "stacked.py"), "eps_sac", "--bf16",
            "--member", f"lam=0 run_dir={tmp_path / 'l0'}", "--member", f"lam=1 run_dir={tmp_path / 'l1'}",
            "--", *TINY, "frames=200", "collect.init_random_frames=100"]
@@ -189,15 +192,17 @@ def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path) -> None:
     assert result["stacked_group"]["bf16"] is native_bf16()
     assert f"bf16 auto: {'bf16' if native_bf16() else 'fp32'}" in done.stdout
     assert result["peak_rss_mb"] > 50  # MiB, the group process's
-    bad = subprocess.run([*cmd, "resume=x.pt"], capture_output=True, text=True, cwd=REPO, timeout=300)
-    assert bad.returncode == 2 and "resume='x.pt'" in bad.stderr
-    web = subprocess.run([*cmd, "human=web"], capture_output=True, text=True, cwd=REPO, timeout=300)
-    assert web.returncode == 2 and "human='web' in a stacked group" in web.stderr
-    mode = subprocess.run([cmd[0], cmd[1], "eps_sac", "--bf16", "maybe", *cmd[4:]], capture_output=True,
-                          text=True, cwd=REPO, timeout=300)
-    assert mode.returncode == 2 and "'maybe'" in mode.stderr and "'auto', 'on', 'off'" in mode.stderr
-    typo = subprocess.run([*cmd, "lamda=2"], capture_output=True, text=True, cwd=REPO, timeout=300)
-    assert typo.returncode == 2 and "lamda" in typo.stderr and "Traceback" not in typo.stderr
+    # bad input, through the same main() in this process (a CLI call costs seconds of imports)
+    argv = cmd[2:]
+    for extra, message in (("resume=x.pt", "resume='x.pt'"), ("human=web", "human='web' in a stacked group"),
+                           ("lamda=2", "lamda")):
+        assert stacked.main([*argv, extra]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+    with pytest.raises(SystemExit) as bad_mode:
+        stacked.main(["eps_sac", "--bf16", "maybe", *argv[2:]])
+    err = capsys.readouterr().err
+    assert bad_mode.value.code == 2 and "'maybe'" in err and "'auto', 'on', 'off'" in err
 
 
 def test_presampling_draws_n_full_batches_from_the_buffer_in_one_call() -> None:
