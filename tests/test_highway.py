@@ -263,6 +263,7 @@ def compose_recipe(name: str, run_dir: Path, *overrides: str):
                                          *overrides])
 
 
+@pytest.mark.slow  # exact resume is also tested on the navigation recipes
 def test_sac_on_highway_resumes_exactly(tmp_path: Path) -> None:
     sac = load_recipe("sac")
     full = sac.train_sac(compose_recipe("sac", tmp_path / "full"))
@@ -288,12 +289,14 @@ def test_a_clip_reaches_the_wandb_video_panel(tmp_path: Path) -> None:
     assert list(tmp_path.rglob("media/videos/eval/*.gif"))
 
 
+@pytest.mark.slow  # a learning-quality run
 def test_the_expected_policy_learns_on_the_dry_road_she_believes(tmp_path: Path) -> None:
     result = load_recipe("sac").train_sac(compose_recipe("sac", tmp_path, "world=human", "method=expected"))
     assert result["world"] == "human" and "failure_rate" in result["believed_world"]
     assert (tmp_path / "expected_trajectories.pt").is_file()
 
 
+@pytest.mark.slow  # a learning-quality run
 def test_eps_on_highway_learns_from_the_panel(tmp_path: Path) -> None:
     eps = load_recipe("eps_sac")
     result = eps.train_eps(compose_recipe("eps_sac", tmp_path, "lam=2.0"))

@@ -249,7 +249,7 @@ def answer_like_a_person(info: Path, who: str, stop: threading.Event) -> None:
                  else "right"})
 
 
-@pytest.mark.parametrize("kind", ["web", "web_async"])
+@pytest.mark.parametrize("kind", ["web", pytest.param("web_async", marks=pytest.mark.slow)])  # async: slow
 def test_human_web_trains_on_answers_given_through_the_service(tmp_path: Path, kind: str) -> None:
     from test_eps_recipe import config, eps
 

@@ -50,6 +50,7 @@ def test_learner_outputs_and_clipping() -> None:
         SurrogateReward(2, 2, clip=0)
 
 
+@pytest.mark.slow  # a long fit to an accuracy target
 def test_gaussian_dynamics_nll_within_5_percent_of_the_true_dynamics() -> None:
     """With the layout's walls, every transition counts, the stuck ones as the stay atom."""
     torch.manual_seed(0)

@@ -231,6 +231,7 @@ def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:
     assert names == ["expected_d1_seed1"]  # EPS still waits for the expected policy
 
 
+@pytest.mark.slow  # the whole grid end to end, 13 processes
 def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Path) -> None:
     methods = [m for m in METHODS if m not in ("eps_oracle", "eps_unbiased")]
     root = tmp_path / "runs"  # the layout of reproduce.py --out tmp_path
@@ -337,6 +338,7 @@ def test_stacking_makes_each_lambda_sweep_one_task() -> None:
     assert [t.name for t in ready] == [t.name for t in by_seed[2:]]
 
 
+@pytest.mark.slow  # a group resumes in test_stacked.py
 def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path: Path) -> None:
     short = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=(*TINY, "frames=200"))
     results = run_local(short, tmp_path, stack=True)
@@ -371,6 +373,12 @@ def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -
     assert all(r["stacked_group"]["bf16"] is True for r in results.values())
     assert results["sac_d1_seed0"]["return_mean"] != results["sac_d1_seed1"]["return_mean"]
     assert (tmp_path / "sac_d1_seed0+1_stack2.log").is_file()
+    # Rerun: every run has its eval.json, so nothing trains and each result is read back.
+    written = {r.name: (tmp_path / r.name / "eval.json").stat().st_mtime_ns for r in runs}
+    log = (tmp_path / "sac_d1_seed0+1_stack2.log").read_text()
+    assert run_local(runs, tmp_path, stack_seeds=True, bf16="on") == results
+    assert {r.name: (tmp_path / r.name / "eval.json").stat().st_mtime_ns for r in runs} == written
+    assert (tmp_path / "sac_d1_seed0+1_stack2.log").read_text() == log
 
 
 def test_first_arrival_is_the_first_evaluation_at_the_success_rate(tmp_path: Path) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 from tensordict import TensorDict
 
@@ -57,6 +58,7 @@ def test_alpha_is_learned_towards_the_target_entropy() -> None:
     assert alphas[-1] != alphas[0]
 
 
+@pytest.mark.slow  # torch.compile takes most of it
 def test_compiled_update_matches_eager() -> None:
     eager, compiled = make_updater(), make_updater(compile="aot_eager")
     batch = terminal_batch()

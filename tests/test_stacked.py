@@ -119,7 +119,8 @@ def test_unstackable_members_are_refused_by_name() -> None:
         StackedSACUpdater([updater(0), fast])
 
 
-@pytest.mark.parametrize("kind", [(), ("oracle=true", "lam=3")], ids=["learned", "oracle"])
+@pytest.mark.parametrize("kind", [(), pytest.param(("oracle=true", "lam=3"), marks=pytest.mark.slow)],
+                         ids=["learned", "oracle"])  # oracle: slow, the same path as learned
 def test_a_group_of_one_is_the_run_alone(tmp_path: Path, kind: tuple[str, ...]) -> None:
     alone = eps.train_eps(config(tmp_path / "alone", "frames=400", *kind))
     group = RunGroup([build_preference_run(config(tmp_path / "member", "frames=400", *kind), eps.TASK_WEIGHT)],
@@ -219,6 +220,7 @@ def test_presampling_draws_n_full_batches_from_the_buffer_in_one_call() -> None:
     assert ((values >= 0) & (values < 50)).all() and len(values.unique()) > 8  # not one batch repeated
 
 
+@pytest.mark.slow  # W&B per member, end to end
 def test_a_sac_group_logs_each_member_to_its_own_wandb_run(tmp_path: Path) -> None:
     """W&B finishes a process's run when another starts unless told not to: each member keeps its own."""
     sac_tiny = [o for o in TINY if not o.startswith("preferences.")]
