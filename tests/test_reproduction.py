@@ -371,6 +371,8 @@ def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -
     assert [results[f"sac_d1_seed{s}"]["seed"] for s in (0, 1)] == [0, 1]
     assert all(r["stacked_group"]["members"] == 2 and "explicability" in r for r in results.values())
     assert all(r["stacked_group"]["bf16"] is True for r in results.values())
+    with pytest.raises(ValueError, match=r"bf16=True is not allowed; allowed: auto, on, off"):
+        run_local(runs, tmp_path, stack_seeds=True, bf16=True)  # the mode, not a yes or no
     assert results["sac_d1_seed0"]["return_mean"] != results["sac_d1_seed1"]["return_mean"]
     assert (tmp_path / "sac_d1_seed0+1_stack2.log").is_file()
     # Rerun: every run has its eval.json, so nothing trains and each result is read back.

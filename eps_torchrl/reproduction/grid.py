@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from eps_torchrl.utils.cpu import BF16_MODES
+
 REPO = Path(__file__).resolve().parents[2]
 METHODS = ("sac", "expected", "drlhp", "eps", "eps_oracle", "eps_unbiased", "policy_shaping")
 LAMS = (0.0, 0.5, 1.0, 2.0, 3.0)
@@ -154,6 +156,8 @@ def execute_task(task: Task, root: Path, logger: str = "csv", bf16: str = "off")
     members' outputs) finishes alone from it; the others train as a new group. ``bf16`` is
     ``recipes/stacked.py``'s ``--bf16`` mode (``auto``, ``on`` or ``off``).
     """
+    if bf16 not in BF16_MODES:
+        raise ValueError(f"bf16={bf16!r} is not allowed; allowed: {', '.join(BF16_MODES)}")
     pending = [r for r in task.runs if not (root / r.name / "eval.json").is_file()]
     if not pending:
         return _results(task, root)
