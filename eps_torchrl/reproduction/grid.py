@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from eps_torchrl.utils.cpu import BF16_MODES
+from eps_torchrl.utils.cpu import check_bf16_mode
 
 REPO = Path(__file__).resolve().parents[2]
 METHODS = ("sac", "expected", "drlhp", "eps", "eps_oracle", "eps_unbiased", "policy_shaping")
@@ -156,8 +156,7 @@ def execute_task(task: Task, root: Path, logger: str = "csv", bf16: str = "off")
     members' outputs) finishes alone from it; the others train as a new group. ``bf16`` is
     ``recipes/stacked.py``'s ``--bf16`` mode (``auto``, ``on`` or ``off``).
     """
-    if bf16 not in BF16_MODES:
-        raise ValueError(f"bf16={bf16!r} is not allowed; allowed: {', '.join(BF16_MODES)}")
+    check_bf16_mode(bf16)  # resolved by the group's own process, on the machine it runs on
     pending = [r for r in task.runs if not (root / r.name / "eval.json").is_file()]
     if not pending:
         return _results(task, root)

@@ -35,9 +35,13 @@ def _cpuinfo(path: Path = Path("/proc/cpuinfo")) -> dict[str, str]:
     return fields
 
 
+def _flags(info: dict[str, str]) -> frozenset[str]:
+    return frozenset(info.get("flags", "").split())
+
+
 def cpu_flags(path: Path = Path("/proc/cpuinfo")) -> frozenset[str]:
     """The CPU's feature flags as Linux names them (empty off Linux)."""
-    return frozenset(_cpuinfo(path).get("flags", "").split())
+    return _flags(_cpuinfo(path))
 
 
 def native_bf16(flags: frozenset[str] | None = None) -> bool:
@@ -46,17 +50,22 @@ def native_bf16(flags: frozenset[str] | None = None) -> bool:
     return any(f in flags for f in NATIVE_BF16_FLAGS)
 
 
-def resolve_bf16(mode: str, flags: frozenset[str] | None = None) -> bool:
-    """``--bf16``'s mode as a yes or no: ``on``, ``off``, or ``auto`` (on where bf16 is native)."""
+def check_bf16_mode(mode: str) -> str:
+    """``mode`` if it is one of ``BF16_MODES``; else an error that names it."""
     if mode not in BF16_MODES:
         raise ValueError(f"bf16={mode!r} is not allowed; allowed: {', '.join(BF16_MODES)}")
+    return mode
+
+
+def resolve_bf16(mode: str, flags: frozenset[str] | None = None) -> bool:
+    """``--bf16``'s mode as a yes or no: ``on``, ``off``, or ``auto`` (on where bf16 is native)."""
+    check_bf16_mode(mode)
     return mode == "on" or (mode == "auto" and native_bf16(flags))
 
 
 def cpu_record(path: Path = Path("/proc/cpuinfo")) -> dict[str, object]:
     """What a timing was measured on: model, cores, torch's kernel level and native bf16."""
     info = _cpuinfo(path)
-    flags = frozenset(info.get("flags", "").split())
     return {"model": info.get("model name") or platform.processor() or platform.machine(),
             "cores": os.cpu_count(), "torch_capability": torch.backends.cpu.get_cpu_capability(),
-            "native_bf16": native_bf16(flags)}
+            "native_bf16": native_bf16(_flags(info))}
