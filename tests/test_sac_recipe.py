@@ -65,12 +65,14 @@ def _actor_state(run_dir: Path) -> dict[str, torch.Tensor]:
     return state["updater"]["loss"]
 
 
-def test_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
-    full = sac.train_sac(config(tmp_path / "full", "logger=none"))
+@pytest.mark.parametrize("update", ["stacked", "torchrl"])
+def test_resume_equals_an_uninterrupted_run(tmp_path: Path, update: str) -> None:
+    full = sac.train_sac(config(tmp_path / "full", "logger=none", f"sac.updater={update}"))
+    assert full["sac_updater"] == update
     half = tmp_path / "half"
-    sac.train_sac(config(half, "logger=none", "frames=200"))
+    sac.train_sac(config(half, "logger=none", "frames=200", f"sac.updater={update}"))
     resumed = sac.train_sac(
-        config(half, "logger=none", f"resume={half / 'checkpoints' / 'last.pt'}")
+        config(half, "logger=none", f"sac.updater={update}", f"resume={half / 'checkpoints' / 'last.pt'}")
     )
     for key in ("frames", "updates", "return_mean", "return_std", "success_rate"):
         assert resumed[key] == full[key], key
@@ -81,6 +83,19 @@ def test_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
     ea = load_eval_trajectories(tmp_path / "full" / "eval_trajectories.pt")
     eb = load_eval_trajectories(half / "eval_trajectories.pt")
     assert torch.equal(ea["next", "observation"], eb["next", "observation"])
+
+
+def test_a_torchrl_checkpoint_resumes_under_the_stacked_update(tmp_path: Path) -> None:
+    """Checkpoints are the recipe's own whichever update wrote them (a run started before
+    ``sac.updater`` defaulted to ``stacked`` resumes under it)."""
+    run = tmp_path / "r"
+    first = sac.train_sac(config(run, "logger=none", "frames=200", "sac.updater=torchrl"))
+    before = _actor_state(run)
+    resumed = sac.train_sac(config(run, "logger=none", f"resume={run / 'checkpoints' / 'last.pt'}"))
+    assert (first["sac_updater"], resumed["sac_updater"]) == ("torchrl", "stacked")
+    assert resumed["frames"] == 400 and resumed["updates"] == first["updates"] + 200  # 2 batches of 100
+    after = _actor_state(run)
+    assert not all(torch.equal(before[k], after[k]) for k in before)  # it trained on
 
 
 def test_two_seeded_runs_are_identical_and_seeds_differ(tmp_path: Path) -> None:
@@ -118,6 +133,10 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["+sac.no_such_key=1"], "sac.no_such_key is not a config key"),
         (["resume=/nonexistent/last.pt"], "checkpoint file does not exist"),
         (["world=dream"], "world='dream' is not allowed; allowed: ['agent', 'human']"),
+        (["sac.updater=fastest"],
+         "sac.updater='fastest' is not allowed; allowed: ['auto', 'torchrl', 'stacked']"),
+        (["sac.updater=stacked", "sac.compile=aot_eager"],
+         "sac.compile='aot_eager' is not allowed with sac.updater=stacked"),
     ],
 )
 def test_bad_input_fails_before_training(tmp_path: Path, args: list[str], message: str) -> None:

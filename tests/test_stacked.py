@@ -20,7 +20,7 @@ from eps_torchrl.training import group as group_module
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.group import GroupError, RunGroup
 from eps_torchrl.training.preference_run import build_preference_run
-from eps_torchrl.training.stacked_sac import StackedSACError, StackedSACUpdater
+from eps_torchrl.training.stacked_sac import LoneStackedUpdater, StackedSACError, StackedSACUpdater
 from eps_torchrl.utils.cpu import native_bf16
 from tests.helpers import REPO, load_recipe
 
@@ -82,6 +82,29 @@ def test_fused_adam_tracks_the_recipe_update_to_rounding() -> None:
         torch.testing.assert_close(theirs[name], ours[name], rtol=1e-4, atol=1e-6)
 
 
+def test_lone_stacked_updater_is_the_recipe_update_and_keeps_its_checkpoint_format() -> None:
+    alone, inner = updater(0), updater(0)
+    lone = LoneStackedUpdater(inner, fused_adam=False)
+    for i in range(3):
+        torch.manual_seed(100 + i)
+        expected = alone(batch(i))
+        torch.manual_seed(100 + i)
+        assert torch.equal(lone(batch(i)), expected)
+    actor = inner.loss.actor_network  # the acting policy: stale until sync
+    obs = TensorDict({"observation": torch.full((1, 2), 3.0)}, batch_size=[1])
+    assert not torch.equal(actor(obs.clone())["loc"], alone.loss.actor_network(obs.clone())["loc"])
+    lone.sync()
+    assert torch.equal(actor(obs.clone())["loc"], alone.loss.actor_network(obs.clone())["loc"])
+    state = lone.state_dict()  # the recipe's own format, Adam state included
+    assert state.keys() == alone.state_dict().keys()
+    again = LoneStackedUpdater(updater(5), fused_adam=False)
+    again.load_state_dict(state)
+    torch.manual_seed(9)
+    expected = alone(batch(9))
+    torch.manual_seed(9)
+    assert torch.equal(again(batch(9)), expected)
+
+
 def test_a_member_does_not_feel_another_members_batch() -> None:
     def member0_after(second_batch: int) -> torch.Tensor:
         stacked = StackedSACUpdater([updater(0), updater(1)])
@@ -122,13 +145,29 @@ def test_unstackable_members_are_refused_by_name() -> None:
 @pytest.mark.parametrize("kind", [(), pytest.param(("oracle=true", "lam=3"), marks=pytest.mark.slow)],
                          ids=["learned", "oracle"])  # oracle: slow, the same path as learned
 def test_a_group_of_one_is_the_run_alone(tmp_path: Path, kind: tuple[str, ...]) -> None:
-    alone = eps.train_eps(config(tmp_path / "alone", "frames=400", *kind))
+    alone = eps.train_eps(config(tmp_path / "alone", "frames=400", "sac.updater=torchrl", *kind))
     group = RunGroup([build_preference_run(config(tmp_path / "member", "frames=400", *kind), eps.TASK_WEIGHT)],
                      tmp_path / "group.pt", presample=False, fused_adam=False)
     group.train()
     (member,) = group.finish()
     assert member["stacked_group"]["members"] == 1
     for key in ("return_mean", "explicability", "preference_accuracy", "updates"):
+        assert member[key] == alone[key], key
+    a, b = actor_weights(tmp_path / "alone"), actor_weights(tmp_path / "member")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_lone_stacked_run_is_a_default_group_of_one(tmp_path: Path) -> None:
+    """``sac.updater=stacked`` (the default) alone trains as a group of one (presampled batches,
+    fused Adam) does, bit for bit; the group replaces the member's own stacked step by its own."""
+    alone = eps.train_eps(config(tmp_path / "alone", "frames=400"))
+    assert alone["sac_updater"] == "stacked"
+    run = build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)
+    group = RunGroup([run], tmp_path / "group.pt")
+    assert isinstance(run.trainer.updater, SACUpdater)
+    group.train()
+    (member,) = group.finish()
+    for key in ("return_mean", "explicability", "preference_accuracy", "updates", "sac_updater"):
         assert member[key] == alone[key], key
     a, b = actor_weights(tmp_path / "alone"), actor_weights(tmp_path / "member")
     assert all(torch.equal(a[k], b[k]) for k in a)

@@ -57,6 +57,9 @@ class SACConfig:
     buffer_size: int = 100_000
     updates_per_frame: float = 1.0
     compile: Any = None  # a torch.compile backend for the update: aot_eager | inductor
+    # auto (stacked for continuous actions, torchrl for the driving domain's discrete ones, or
+    # with compile) | torchrl (TorchRL's SACLoss) | stacked (the same losses as one batched step)
+    updater: str = "auto"
 
 
 @dataclass
@@ -135,6 +138,21 @@ def resolved_bound(cfg: DictConfig) -> str:
     learned_eps = cfg.method == "eps" and not cfg.get("oracle", False)
     synthetic = cfg.get("human", {}).get("kind", "default") in SYNTHETIC_HUMANS
     return "task_reward" if navigation and learned_eps and synthetic else "none"
+
+
+SAC_UPDATERS = ("auto", "torchrl", "stacked")
+
+
+def resolved_updater(cfg: DictConfig) -> str:
+    """The ``sac.updater`` a run uses. ``"auto"`` is ``"stacked"`` (TorchRL SACLoss's losses as one
+    batched step with fused Adam, ``eps_torchrl.training.stacked_sac.LoneStackedUpdater``: 1.6x
+    cheaper) for continuous actions, and ``"torchrl"`` for the driving domain's discrete actions
+    (``DiscreteSACLoss`` does not stack) or with ``sac.compile`` (which compiles TorchRL's loss)."""
+    update = cfg.sac.updater
+    if update != "auto":
+        return update
+    driving = cfg.domain.get("kind", "navigation") == "driving"
+    return "torchrl" if driving or cfg.sac.compile else "stacked"
 
 
 WORLDS = ("agent", "human")
@@ -270,6 +288,14 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
                 f"sac.compile={cfg.sac.compile!r} is not allowed; allowed: null or a torch.compile "
                 f"backend such as {', '.join(['aot_eager', *torch._dynamo.list_backends()])}"
             )
+    if cfg.sac.updater not in SAC_UPDATERS:
+        raise ConfigError(f"sac.updater={cfg.sac.updater!r} is not allowed; allowed: {list(SAC_UPDATERS)}")
+    if cfg.sac.updater == "stacked" and cfg.sac.compile:
+        raise ConfigError(f"sac.compile={cfg.sac.compile!r} is not allowed with sac.updater=stacked; "
+                          "allowed: sac.compile=null, or sac.updater=torchrl (compile is for TorchRL's loss)")
+    if cfg.sac.updater == "stacked" and cfg.domain.get("kind", "navigation") == "driving":
+        raise ConfigError("sac.updater='stacked' is not allowed on the driving domain (discrete actions: "
+                          "DiscreteSACLoss does not stack); allowed: auto, torchrl")
     for key in ("episodes", "every"):
         _positive(f"eval.{key}", cfg.eval[key])
     _positive("checkpoint_every", cfg.checkpoint_every)

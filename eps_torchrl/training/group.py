@@ -23,12 +23,10 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
-from torchrl.data import ReplayBuffer
 from tqdm.auto import tqdm
 
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from eps_torchrl.training.loop import update_metrics
+from eps_torchrl.training.loop import sample_batches, update_metrics
 from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.sac_update import METRIC_NAMES
 from eps_torchrl.training.stacked_sac import StackedSACUpdater
@@ -73,6 +71,8 @@ class RunGroup:
                           "benchmarks/results/cpu_without_bf16); recipes/stacked.py --bf16 auto avoids it",
                           stacklevel=2)
         self.trainers = [r.trainer for r in self.runs]
+        for t in self.trainers:  # the group's step replaces a member's own stacked step of one
+            t.updater = getattr(t.updater, "inner", t.updater)
         dirs = [str(t.run_dir.resolve()) for t in self.trainers]
         if len(set(dirs)) != len(dirs):
             raise GroupError(f"members share a run_dir ({dirs}); each run needs its own")
@@ -168,16 +168,9 @@ class RunGroup:
                  "fused_adam": self.fused_adam, "checkpoint": str(self.checkpoint)}
         for run in self.runs:
             run.close()
-            result = {**run.finish(), "stacked_group": group}
+            result = {**run.finish(), "sac_updater": "stacked", "stacked_group": group}
             text = (json.dumps(result, indent=2) + "\n").encode()
             atomic_write(run.trainer.run_dir / "eval.json", lambda f, text=text: f.write(text))
             results.append(result)
         return results
 
-
-def sample_batches(buffer: ReplayBuffer, n: int) -> tuple[TensorDictBase, ...]:
-    """``n`` batches of the buffer's batch size from one ``sample`` call (its reward transform
-    runs once on all of them)."""
-    with warnings.catch_warnings():  # asking for n batch sizes at once is the point here
-        warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
-        return buffer.sample(n * buffer.batch_size).split(buffer.batch_size)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -28,6 +29,11 @@ from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from eps_torchrl.training.loggers import wandb_run_id
 from eps_torchrl.training.sac_update import METRIC_NAMES, SACUpdater
+from eps_torchrl.training.stacked_sac import LoneStackedUpdater
+
+# Keys that say how a run computes, not what it trains: a checkpoint resumes under another value
+# (the two SAC updaters are the same losses; checkpoints are the recipe's own either way).
+RESUME_FREE = {"sac": ("updater",)}
 
 
 class Hook(Protocol):
@@ -57,7 +63,7 @@ class OffPolicyTrainer:
         collector: TorchRL collector over a :class:`NavigationEnv` (or any env with
             ``rng_state``/``set_rng_state`` for exact resume).
         buffer: replay buffer the batches are extended into and sampled from.
-        updater: the SAC update.
+        updater: the SAC update (``sac.updater``: TorchRL's SACLoss or the stacked step of one).
         policy: the acting policy (shares parameters with the updater's actor).
         eval_env_fn: ``(seed, episodes) -> env``, a fresh batched env for evaluation episodes.
         settings: budget and schedule.
@@ -70,7 +76,7 @@ class OffPolicyTrainer:
         self,
         collector: Collector,
         buffer: ReplayBuffer,
-        updater: SACUpdater,
+        updater: SACUpdater | LoneStackedUpdater,
         policy: TensorDictModuleBase,
         eval_env_fn: Callable[[int, int], NavigationEnv],
         settings: LoopSettings,
@@ -162,8 +168,14 @@ class OffPolicyTrainer:
         if n <= 0:
             return {}
         total = torch.zeros(len(METRIC_NAMES))
-        for _ in range(n):
-            total += self.updater(self.buffer.sample())
+        if getattr(self.updater, "presample", False):  # sac.updater=stacked: one buffer call
+            for batch in sample_batches(self.buffer, n):
+                total += self.updater(batch)
+        else:
+            for _ in range(n):
+                total += self.updater(self.buffer.sample())
+        if hasattr(self.updater, "sync"):  # the acting policy follows the update
+            self.updater.sync()
         self.updates += n
         return update_metrics(total / n)
 
@@ -251,7 +263,8 @@ class OffPolicyTrainer:
         try:
             saved = state["config"]
             for key in must_match:  # dotted keys reach inside groups: "human.kind"
-                ours, theirs = _lookup(self.config, key), _lookup(saved, key)
+                ours = _lookup(self.config, key, drop=RESUME_FREE)
+                theirs = _lookup(saved, key, drop=RESUME_FREE)
                 if theirs != ours:
                     raise CheckpointError(
                         f"resume={str(path)!r}: checkpoint has {key}={theirs!r} but this "
@@ -267,13 +280,23 @@ class OffPolicyTrainer:
         return path
 
 
+def sample_batches(buffer: ReplayBuffer, n: int) -> tuple[TensorDictBase, ...]:
+    """``n`` batches of the buffer's batch size from one ``sample`` call (uniform with replacement,
+    as ``n`` calls are, but one random stream; its reward transform runs once on all of them)."""
+    with warnings.catch_warnings():  # asking for n batch sizes at once is the point here
+        warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
+        return buffer.sample(n * buffer.batch_size).split(buffer.batch_size)
+
+
 def update_metrics(mean: torch.Tensor) -> dict[str, float]:
     """The logged names of one member's mean SAC metrics (in ``METRIC_NAMES`` order)."""
     return {f"train/{k}": v for k, v in zip(METRIC_NAMES, mean.tolist(), strict=True)}
 
 
-def _lookup(config: dict, dotted: str) -> Any:
+def _lookup(config: dict, dotted: str, drop: dict[str, tuple[str, ...]] | None = None) -> Any:
     value: Any = config
     for part in dotted.split("."):
         value = value.get(part) if isinstance(value, dict) else None
+    if drop and dotted in drop and isinstance(value, dict):
+        value = {k: v for k, v in value.items() if k not in drop[dotted]}
     return value

@@ -33,10 +33,11 @@ from eps_torchrl.evaluation.plots import save_paths_figure
 from eps_torchrl.evaluation.rollouts import episode_metrics, episode_paths, load_trajectories, run_episodes
 from eps_torchrl.humans import make_human
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
-from eps_torchrl.training.config import ConfigError, validate
+from eps_torchrl.training.config import ConfigError, resolved_updater, validate
 from eps_torchrl.training.loggers import make_logger
 from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
 from eps_torchrl.training.sac_update import SACUpdater, make_discrete_sac_loss, make_sac_loss
+from eps_torchrl.training.stacked_sac import LoneStackedUpdater
 from eps_torchrl.utils.atomic import atomic_write
 from eps_torchrl.utils.heap import keep_freed_memory, peak_resident_mb
 
@@ -134,9 +135,9 @@ def eval_env_factory(cfg: DictConfig, layout: Layout | DrivingDomain) -> Callabl
     return lambda seed, n: make_navigation(layout, batch_size=n, seed=seed, device=cfg.device)
 
 
-def make_sac(cfg: DictConfig, env: EnvBase) -> SACUpdater:
+def make_sac(cfg: DictConfig, env: EnvBase) -> SACUpdater | LoneStackedUpdater:
     """SACLoss (DiscreteSACLoss for one-hot actions) and its updater from ``cfg.sac`` (the acting
-    policy is ``.loss.actor_network``)."""
+    policy is ``.loss.actor_network``); ``sac.updater`` picks TorchRL's step or the stacked one."""
     if isinstance(env.action_spec_unbatched, OneHot):
         loss = make_discrete_sac_loss(
             obs_dim=env.observation_spec["observation"].shape[-1], action_spec=env.action_spec_unbatched,
@@ -150,7 +151,8 @@ def make_sac(cfg: DictConfig, env: EnvBase) -> SACUpdater:
         alpha_init=cfg.sac.alpha_init, target_entropy=cfg.sac.target_entropy,
         obs_range=(0.0, float(env.layout.size)), device=cfg.device,
     )
-    return SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
+    updater = SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
+    return LoneStackedUpdater(updater) if resolved_updater(cfg) == "stacked" else updater
 
 
 def make_collector(env: EnvBase, policy: TensorDictModuleBase, cfg: DictConfig) -> Collector:
@@ -202,7 +204,7 @@ def finish_run(
         gif = save_gif(frames, setup.run_dir / "drive.gif")
         log_video(setup.logger, "eval/drive", gif, step=trainer.frames)
     counts = {"frames": trainer.frames, "updates": trainer.updates,
-              "wall_seconds": round(trainer.wall_seconds, 2)}
+              "wall_seconds": round(trainer.wall_seconds, 2), "sac_updater": resolved_updater(cfg)}
     return write_results(setup, cfg, metrics, episodes, {**counts, **(extra or {})}, measure)
 
 

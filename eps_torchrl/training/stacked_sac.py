@@ -184,6 +184,41 @@ class StackedSACUpdater:
         return metrics
 
 
+class LoneStackedUpdater:
+    """A lone run's SAC update as the stacked step of one member (``sac.updater=stacked``).
+
+    The same SACLoss maths as the recipe's ``SACUpdater`` (bit for bit without fused Adam), in
+    batched matmuls with PyTorch's fused Adam: 1.6x cheaper per update than TorchRL's SACLoss
+    on a CPU without bf16 instructions (``benchmarks/results/lone_stacked/``). ``inner`` stays
+    the run's ``SACUpdater``: its actor is the acting policy (``sync`` copies the step's weights
+    into it) and its ``state_dict`` is the checkpoint, so checkpoints are the recipe's own.
+    ``presample``: the trainer draws a batch's updates in one buffer call (``sample_batches``).
+    """
+
+    presample = True
+
+    def __init__(self, updater: SACUpdater, fused_adam: bool = True) -> None:
+        self.inner, self.fused_adam = updater, fused_adam
+        self.loss = updater.loss
+        self.stacked = StackedSACUpdater([updater], fused_adam=fused_adam)
+
+    def __call__(self, batch: TensorDictBase) -> torch.Tensor:
+        """One update; the detached metrics in the order of ``METRIC_NAMES``."""
+        return self.stacked([batch])[0]
+
+    def sync(self) -> None:
+        """Copies the step's weights and targets into ``inner`` (the acting policy follows)."""
+        self.stacked.write_back(0, self.inner, optimizer_state=False)
+
+    def state_dict(self) -> dict:
+        self.stacked.write_back(0, self.inner)
+        return self.inner.state_dict()
+
+    def load_state_dict(self, state: dict) -> None:
+        self.inner.load_state_dict(state)
+        self.stacked = StackedSACUpdater([self.inner], fused_adam=self.fused_adam)
+
+
 def stack_batches(batches: Sequence[TensorDictBase]) -> dict[str, torch.Tensor]:
     """The members' sampled batches as ``[K, B, ...]`` tensors."""
     def get(key):
