@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
-from eps_torchrl.utils.cpu import cpu_flags, cpu_record, native_bf16, resolve_bf16
+from eps_torchrl.utils.cpu import cpu_flags, cpu_record, native_bf16, resolve_bf16, usable_cores
 
 SKYLAKE = "fpu vme sse sse2 avx avx2 fma avx512f avx512dq avx512bw avx512vl"
 SAPPHIRE = SKYLAKE + " avx512_bf16 amx_bf16 amx_tile amx_int8"
@@ -42,3 +43,14 @@ def test_the_cpu_record_names_the_machine(tmp_path: Path) -> None:
     here = cpu_record()
     assert isinstance(here["model"], str) and here["model"]
     assert here["native_bf16"] is native_bf16()
+
+
+def test_usable_cores_follow_the_affinity() -> None:
+    assert 1 <= usable_cores() <= (os.cpu_count() or 1)
+    if hasattr(os, "sched_setaffinity"):
+        before = os.sched_getaffinity(0)
+        try:
+            os.sched_setaffinity(0, {min(before)})  # as under taskset -c
+            assert usable_cores() == 1
+        finally:
+            os.sched_setaffinity(0, before)

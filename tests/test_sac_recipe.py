@@ -18,6 +18,7 @@ from eps_torchrl.evaluation.measures import explicability, pit_clearance
 from eps_torchrl.evaluation.rollouts import episode_paths
 from eps_torchrl.humans import make_human
 from eps_torchrl.training.run import load_eval_trajectories
+from eps_torchrl.utils.cpu import usable_cores
 
 sac = load_recipe("sac")
 TINY = ["frames=400", "collect.frames_per_batch=100", "collect.num_envs=4",
@@ -42,6 +43,8 @@ def test_tiny_run_writes_the_recipe_contract(tmp_path: Path, logger: str) -> Non
     assert saved["peak_rss_mb"] > 50  # MiB: this process holds torch and the run
     assert saved["method"] == "sac" and saved["domain"] == "d1" and saved["frames"] == 400
     assert saved["episodes"] == 8 and 0.0 <= saved["success_rate"] <= 1.0
+    assert saved["threads"] == usable_cores()  # threads=0: one per core it may use
+    assert saved["sac_updater"] == "stacked"  # auto, on a navigation domain
     episodes = load_eval_trajectories(run / "eval_trajectories.pt")
     assert episodes.batch_size == torch.Size([8, 50]) and "mask" in episodes.keys()
     pit = load_layout("d1").pit
@@ -133,6 +136,7 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["+sac.no_such_key=1"], "sac.no_such_key is not a config key"),
         (["resume=/nonexistent/last.pt"], "checkpoint file does not exist"),
         (["world=dream"], "world='dream' is not allowed; allowed: ['agent', 'human']"),
+        (["threads=-1"], "threads=-1 is not allowed; allowed: a non-negative number"),
         (["sac.updater=fastest"],
          "sac.updater='fastest' is not allowed; allowed: ['auto', 'torchrl', 'stacked']"),
         (["sac.updater=stacked", "sac.compile=aot_eager"],

@@ -59,7 +59,8 @@ def plan(methods: Sequence[str] = METHODS, domains: Sequence[str] = ("d1", "d2",
             def folder(method: str) -> str:
                 return str(root / name(method))
 
-            base = [f"domain={domain}", f"seed={seed}", *extra]
+            # threads=1: the grid runs a task per core at once (a recipe alone takes every core)
+            base = [f"domain={domain}", f"seed={seed}", "threads=1", *extra]
             if "sac" in methods or {"eps", "eps_oracle", "policy_shaping", "eps_unbiased"} & set(methods):
                 runs.append(Run("sac", domain, seed, overrides=tuple(base)))
             if "expected" in methods:

@@ -79,7 +79,9 @@ class RecipeConfig:
     seed: int = 0
     frames: int = 30_000
     device: str = "cpu"
-    threads: int = 1  # torch intra-op threads; 1 avoids oversubscription on small machines
+    # torch intra-op threads; 0: one per core this process may use. Processes that share the
+    # machine pass 1 each (the reproduction grid's tasks do), or they oversubscribe its cores.
+    threads: int = 0
     # glibc: keep freed tensor memory in the heap (no page faults per update; eps_torchrl.utils.heap)
     keep_freed_memory: bool = True
     run_dir: str = MISSING
@@ -299,7 +301,7 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
     for key in ("episodes", "every"):
         _positive(f"eval.{key}", cfg.eval[key])
     _positive("checkpoint_every", cfg.checkpoint_every)
-    _positive("threads", cfg.threads)
+    _positive("threads", cfg.threads, allow_zero=True)
     if cfg.logger.backend not in BACKENDS:
         raise ConfigError(f"logger.backend={cfg.logger.backend!r} is not allowed; allowed: {list(BACKENDS)}")
     if cfg.logger.mode not in WANDB_MODES:

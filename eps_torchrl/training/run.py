@@ -39,6 +39,7 @@ from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
 from eps_torchrl.training.sac_update import SACUpdater, make_discrete_sac_loss, make_sac_loss
 from eps_torchrl.training.stacked_sac import LoneStackedUpdater
 from eps_torchrl.utils.atomic import atomic_write
+from eps_torchrl.utils.cpu import usable_cores
 from eps_torchrl.utils.heap import keep_freed_memory, peak_resident_mb
 
 
@@ -93,7 +94,7 @@ def prepare_run(cfg: DictConfig) -> RunSetup:
     """Validates the config, loads the checkpoint to resume (if any), seeds, makes the logger."""
     layout = validate(cfg)
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(cfg.threads or usable_cores())
     if cfg.keep_freed_memory:
         keep_freed_memory()
     seed_everything(cfg.seed)
@@ -204,7 +205,8 @@ def finish_run(
         gif = save_gif(frames, setup.run_dir / "drive.gif")
         log_video(setup.logger, "eval/drive", gif, step=trainer.frames)
     counts = {"frames": trainer.frames, "updates": trainer.updates,
-              "wall_seconds": round(trainer.wall_seconds, 2), "sac_updater": resolved_updater(cfg)}
+              "wall_seconds": round(trainer.wall_seconds, 2), "threads": torch.get_num_threads(),
+              "sac_updater": resolved_updater(cfg)}
     return write_results(setup, cfg, metrics, episodes, {**counts, **(extra or {})}, measure)
 
 

@@ -63,6 +63,14 @@ def resolve_bf16(mode: str, flags: frozenset[str] | None = None) -> bool:
     return mode == "on" or (mode == "auto" and native_bf16(flags))
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity, e.g. under ``taskset``; else all)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows: no affinity call
+        return os.cpu_count() or 1
+
+
 def cpu_record(path: Path = Path("/proc/cpuinfo")) -> dict[str, object]:
     """What a timing was measured on: model, cores, torch's kernel level and native bf16."""
     info = _cpuinfo(path)
