@@ -1,8 +1,10 @@
-"""Updates/s of the recipe's SAC update beside a plain-PyTorch SAC update of the same size.
+"""Updates/s of the recipe's SAC updates beside a plain-PyTorch SAC update of the same size.
 
 Both run in this process on the same random batches (batch 256, 2x256 ReLU nets, twin
 critics, learned alpha, one Adam, Polyak targets), with torch threads pinned so the two see
 the same machine. The plain version is the reference CleanRL-style code written out by hand.
+The recipe's two steps are ``sac.updater=torchrl`` (TorchRL's SACLoss) and ``stacked`` (the
+same losses as batched matmuls with fused Adam, a lone run's default on the navigation domains).
 
     python benchmarks/sac_update.py [--updates 300] [--threads 1] [--compile aot_eager inductor]
 """
@@ -21,6 +23,8 @@ from torch import nn
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
+from eps_torchrl.training.stacked_sac import LoneStackedUpdater
+from eps_torchrl.utils.cpu import cpu_record
 
 OBS, ACT, HID, BATCH = 2, 2, 256, 256
 
@@ -121,7 +125,9 @@ def main() -> None:
     spec = make_navigation("d1").action_spec_unbatched
     plain = PlainSAC()
     recipe = SACUpdater(make_sac_loss(OBS, spec))
-    candidates = {"plain_pytorch": (plain.update, plain_batches), "torchrl_recipe": (recipe, batches)}
+    stacked = LoneStackedUpdater(SACUpdater(make_sac_loss(OBS, spec)))  # the lone run's default step
+    candidates = {"plain_pytorch": (plain.update, plain_batches), "torchrl_recipe": (recipe, batches),
+                  "stacked_recipe": (stacked, batches)}
     compile_seconds = {}
     for backend in args.compile:
         compiled = SACUpdater(make_sac_loss(OBS, spec), compile=backend)
@@ -135,7 +141,7 @@ def main() -> None:
         for name, (fn, data) in candidates.items():
             best[name] = max(best[name], time_it(fn, data, args.warmup))
     result = {
-        "threads": args.threads, "batch": BATCH, "hidden": [HID, HID],
+        "cpu": cpu_record(), "threads": args.threads, "batch": BATCH, "hidden": [HID, HID],
         "updates_per_s": {k: round(v, 1) for k, v in best.items()},
         "ratio_vs_plain": {k: round(v / best["plain_pytorch"], 3) for k, v in best.items()
                            if k != "plain_pytorch"},

@@ -147,7 +147,7 @@ SAC_UPDATERS = ("auto", "torchrl", "stacked")
 
 def resolved_updater(cfg: DictConfig) -> str:
     """The ``sac.updater`` a run uses. ``"auto"`` is ``"stacked"`` (TorchRL SACLoss's losses as one
-    batched step with fused Adam, ``eps_torchrl.training.stacked_sac.LoneStackedUpdater``: 1.6x
+    batched step with fused Adam, ``eps_torchrl.training.stacked_sac.LoneStackedUpdater``: 1.4-1.8x
     cheaper) for continuous actions, and ``"torchrl"`` for the driving domain's discrete actions
     (``DiscreteSACLoss`` does not stack) or with ``sac.compile`` (which compiles TorchRL's loss)."""
     update = cfg.sac.updater
