@@ -139,6 +139,8 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["threads=-1"], "threads=-1 is not allowed; allowed: a non-negative number"),
         (["sac.updater=fastest"],
          "sac.updater='fastest' is not allowed; allowed: ['auto', 'torchrl', 'stacked']"),
+        (["domain=highway", "sac.updater=stacked"],
+         "sac.updater='stacked' is not allowed on the driving domain"),
         (["sac.updater=stacked", "sac.compile=aot_eager"],
          "sac.compile='aot_eager' is not allowed with sac.updater=stacked"),
     ],

@@ -29,7 +29,7 @@ from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, sa
 from eps_torchrl.training.loop import sample_batches, update_metrics
 from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.sac_update import METRIC_NAMES
-from eps_torchrl.training.stacked_sac import StackedSACUpdater
+from eps_torchrl.training.stacked_sac import LoneStackedUpdater, StackedSACUpdater
 from eps_torchrl.utils.atomic import atomic_write
 from eps_torchrl.utils.cpu import native_bf16
 
@@ -72,7 +72,8 @@ class RunGroup:
                           stacklevel=2)
         self.trainers = [r.trainer for r in self.runs]
         for t in self.trainers:  # the group's step replaces a member's own stacked step of one
-            t.updater = getattr(t.updater, "inner", t.updater)
+            if isinstance(t.updater, LoneStackedUpdater):
+                t.updater = t.updater.inner
         dirs = [str(t.run_dir.resolve()) for t in self.trainers]
         if len(set(dirs)) != len(dirs):
             raise GroupError(f"members share a run_dir ({dirs}); each run needs its own")

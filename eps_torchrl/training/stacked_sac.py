@@ -190,9 +190,9 @@ class LoneStackedUpdater:
     The same SACLoss maths as the recipe's ``SACUpdater`` (bit for bit without fused Adam), in
     batched matmuls with PyTorch's fused Adam: 1.4-1.6x cheaper per update than TorchRL's SACLoss
     at one thread, 1.7-1.8x at two, on a CPU without bf16 instructions (1.5x on an AMX CPU;
-    ``benchmarks/results/lone_stacked/``). ``inner`` stays
-    the run's ``SACUpdater``: its actor is the acting policy (``sync`` copies the step's weights
-    into it) and its ``state_dict`` is the checkpoint, so checkpoints are the recipe's own.
+    ``benchmarks/results/lone_stacked/``). ``inner`` stays the run's ``SACUpdater``: its actor
+    is the acting policy (``sync`` copies the step's weights into it) and its ``state_dict`` is
+    the checkpoint, so checkpoints are the recipe's own.
     ``presample``: the trainer draws a batch's updates in one buffer call (``sample_batches``).
     """
 
