@@ -127,6 +127,11 @@ BOUND_CHOICES = ("auto", *BOUNDS)
 SYNTHETIC_HUMANS = ("default", "unbiased")
 
 
+def is_driving(cfg: DictConfig) -> bool:
+    """Whether the config's domain is the driving one (``domain.kind``; navigation by default)."""
+    return cfg.domain.get("kind", "navigation") == "driving"
+
+
 def resolved_bound(cfg: DictConfig) -> str:
     """The ``preferences.bound`` a run uses. ``"auto"`` is ``"task_reward"`` where ``R_H = r_A`` is
     known: learned EPS (``r_A`` in its reward) labelled by a synthetic human of a navigation
@@ -136,7 +141,7 @@ def resolved_bound(cfg: DictConfig) -> str:
     bound = cfg.preferences.bound
     if bound != "auto":
         return bound
-    navigation = cfg.domain.get("kind", "navigation") != "driving"
+    navigation = not is_driving(cfg)
     learned_eps = cfg.method == "eps" and not cfg.get("oracle", False)
     synthetic = cfg.get("human", {}).get("kind", "default") in SYNTHETIC_HUMANS
     return "task_reward" if navigation and learned_eps and synthetic else "none"
@@ -153,8 +158,7 @@ def resolved_updater(cfg: DictConfig) -> str:
     update = cfg.sac.updater
     if update != "auto":
         return update
-    driving = cfg.domain.get("kind", "navigation") == "driving"
-    return "torchrl" if driving or cfg.sac.compile else "stacked"
+    return "torchrl" if is_driving(cfg) or cfg.sac.compile else "stacked"
 
 
 WORLDS = ("agent", "human")
@@ -295,7 +299,7 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
     if cfg.sac.updater == "stacked" and cfg.sac.compile:
         raise ConfigError(f"sac.compile={cfg.sac.compile!r} is not allowed with sac.updater=stacked; "
                           "allowed: sac.compile=null, or sac.updater=torchrl (compile is for TorchRL's loss)")
-    if cfg.sac.updater == "stacked" and cfg.domain.get("kind", "navigation") == "driving":
+    if cfg.sac.updater == "stacked" and is_driving(cfg):
         raise ConfigError("sac.updater='stacked' is not allowed on the driving domain (discrete actions: "
                           "DiscreteSACLoss does not stack); allowed: auto, torchrl")
     for key in ("episodes", "every"):
