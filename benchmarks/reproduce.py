@@ -11,6 +11,8 @@ stopped call's too), so ``results.json`` gives the grid's time over all its call
     python benchmarks/reproduce.py --domains d1 --seeds 0 --lams 0 1 --frames 6000 --local
     python benchmarks/reproduce.py --stack --bf16    # each lambda sweep of EPS as one stacked group
     python benchmarks/reproduce.py --stack --stack-seeds --bf16   # and each domain's seeds of the rest
+    python benchmarks/reproduce.py --stack --stack-seeds --stack-sweep-seeds --bf16   # a domain's sweeps
+                                     # of every seed as one group too (15 runs a group, not 5)
                                      # (--bf16: bf16 where the CPU has bf16 instructions, else fp32)
     python benchmarks/reproduce.py --stack --stack-seeds --bf16 --report progress/   # its runs so far
 
@@ -69,6 +71,9 @@ def main() -> None:
     ap.add_argument("--stack-seeds", action="store_true",
                     help="train each domain's seeds of SAC, the expected policy, DRLHP and unbiased EPS "
                          "as one stacked group")
+    ap.add_argument("--stack-sweep-seeds", action="store_true",
+                    help="with --stack: each domain's lambda sweeps of EPS and oracle EPS over every seed as "
+                         "one stacked group (15 runs at 5 lambdas and 3 seeds, not 5)")
     ap.add_argument("--bf16", nargs="?", const="auto", default="off", choices=BF16_MODES,
                     help="the stacked groups' update in bf16 autocast: auto (the bare flag) where the "
                          "CPU has bf16 instructions (fp32 elsewhere, where bf16 is slower), on, off")
@@ -76,13 +81,16 @@ def main() -> None:
                     help="train nothing: write the table, results.json and figures of the runs of this "
                          "grid that have finished so far into DIR (the grid's own files are left alone)")
     args = ap.parse_args()
+    if args.stack_sweep_seeds and not args.stack:
+        ap.error("--stack-sweep-seeds stacks the lambda sweeps of every seed; it needs --stack")
     root = args.out / "runs"
     extra = [f"frames={args.frames}"] if args.frames else []
     runs = plan(args.methods, args.domains, args.lams, args.seeds, root=root, extra=extra,
                 eps_extra=args.eps_overrides)
     grid = {"methods": args.methods, "domains": args.domains, "lams": args.lams, "seeds": args.seeds,
             "frames": args.frames, "eps_overrides": args.eps_overrides, "stack": args.stack,
-            "stack_seeds": args.stack_seeds, "bf16": args.bf16, "runs": len(runs)}
+            "stack_seeds": args.stack_seeds, "stack_sweep_seeds": args.stack_sweep_seeds, "bf16": args.bf16,
+            "runs": len(runs)}
     if args.report is not None:
         report_progress(runs, root, args.out / "grid_clock.json", args.report, grid)
         return
@@ -100,10 +108,11 @@ def main() -> None:
 
     if args.local:
         results = run_local(runs, root, progress, stack=args.stack, bf16=args.bf16,
-                            stack_seeds=args.stack_seeds)
+                            stack_seeds=args.stack_seeds, sweep_seeds=args.stack_sweep_seeds)
     else:
         results = run_on_ray(runs, root, address=args.address, num_cpus=args.num_cpus, progress=progress,
-                             stack=args.stack, bf16=args.bf16, stack_seeds=args.stack_seeds)
+                             stack=args.stack, bf16=args.bf16, stack_seeds=args.stack_seeds,
+                             sweep_seeds=args.stack_sweep_seeds)
     bar.close()
     total = clock.stop()
     write_report(runs, results, root, args.out, grid | {

@@ -338,6 +338,28 @@ def test_stacking_makes_each_lambda_sweep_one_task() -> None:
     assert [t.name for t in ready] == [t.name for t in by_seed[2:]]
 
 
+def test_sweep_seeds_stacks_a_domains_sweeps_of_every_seed_as_one_task() -> None:
+    runs = plan(["sac", "expected", "eps", "eps_oracle"], ["d1", "d2"], [0.0, 1.0, 2.0], [0, 1])
+    grouped = tasks(runs, stack=True, stack_seeds=True, sweep_seeds=True)
+    assert [t.name for t in grouped] == [
+        "sac_d1_seed0+1_stack2", "expected_d1_seed0+1_stack2", "eps_d1_seed0+1_stack6",
+        "eps_oracle_d1_seed0+1_stack6", "sac_d2_seed0+1_stack2", "expected_d2_seed0+1_stack2",
+        "eps_d2_seed0+1_stack6", "eps_oracle_d2_seed0+1_stack6"]
+    assert [(r.seed, r.lam) for r in grouped[2].runs] == [(s, lam) for s in (0, 1) for lam in (0.0, 1.0, 2.0)]
+    # The group waits for every seed's SAC and expected runs, and for nothing of the other domain.
+    assert set(grouped[2].needs) == {f"{m}_d1_seed{s}" for m in ("sac", "expected") for s in (0, 1)}
+    assert sorted(r.name for t in grouped for r in t.runs) == sorted(r.name for r in runs)
+    # Without seed stacking of SAC, the sweep group waits for each seed's own SAC task.
+    alone = tasks(runs, stack=True, sweep_seeds=True)
+    assert [t.name for t in alone][:6] == ["sac_d1_seed0", "expected_d1_seed0", "eps_d1_seed0+1_stack6",
+                                          "eps_oracle_d1_seed0+1_stack6", "sac_d1_seed1", "expected_d1_seed1"]
+    assert ready_in_order(alone, {"sac_d1_seed0", "expected_d1_seed0"}, {"sac_d1_seed0", "expected_d1_seed0"}) \
+        == [t for t in alone if t.name in {"sac_d1_seed1", "expected_d1_seed1", "sac_d2_seed0",
+                                           "expected_d2_seed0", "sac_d2_seed1", "expected_d2_seed1"}]
+    with pytest.raises(ValueError, match="sweep_seeds=True .* needs stack=True"):
+        tasks(runs, sweep_seeds=True)
+
+
 @pytest.mark.slow  # a group resumes in test_stacked.py
 def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path: Path) -> None:
     short = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=(*TINY, "frames=200"))
@@ -381,6 +403,17 @@ def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -
     assert run_local(runs, tmp_path, stack_seeds=True, bf16="on") == results
     assert {r.name: (tmp_path / r.name / "eval.json").stat().st_mtime_ns for r in runs} == written
     assert (tmp_path / "sac_d1_seed0+1_stack2.log").read_text() == log
+
+
+def test_a_tiny_grid_trains_a_domains_sweeps_of_every_seed_as_one_group(tmp_path: Path) -> None:
+    runs = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0, 1], root=tmp_path, extra=TINY)
+    results = run_local(runs, tmp_path, stack=True, stack_seeds=True, sweep_seeds=True)
+    eps = {n: r for n, r in results.items() if n.startswith("eps")}
+    assert sorted(eps) == [f"eps_d1_lam{lam}_seed{s}" for lam in (0, 1) for s in (0, 1)]
+    assert all(r["stacked_group"]["members"] == 4 and r["frames"] == 400 for r in eps.values())
+    assert {(r["seed"], r["lam"]) for r in eps.values()} == {(s, lam) for s in (0, 1) for lam in (0.0, 1.0)}
+    assert all("win_rate_vs_sac" in r for r in eps.values())  # each against its own seed's SAC
+    assert (tmp_path / "eps_d1_seed0+1_stack4.log").is_file()
 
 
 def test_first_arrival_is_the_first_evaluation_at_the_success_rate(tmp_path: Path) -> None:

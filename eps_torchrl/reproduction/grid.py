@@ -133,16 +133,21 @@ class Task:
         return tuple(dict.fromkeys(n for r in self.runs for n in r.needs))
 
 
-def tasks(runs: Sequence[Run], stack: bool = False, stack_seeds: bool = False) -> list[Task]:
+def tasks(runs: Sequence[Run], stack: bool = False, stack_seeds: bool = False,
+          sweep_seeds: bool = False) -> list[Task]:
     """The grid's tasks in plan order (a task sits where its first run is); with ``stack`` each
-    (method, domain, seed) sweep over lambda of EPS and oracle EPS is one task, with
+    (method, domain, seed) sweep over lambda of EPS and oracle EPS is one task, and with
+    ``sweep_seeds`` too each (method, domain) sweep over every seed and lambda; with
     ``stack_seeds`` each domain's seeds of SAC, the expected policy, DRLHP and unbiased EPS;
     a task of several runs trains as one group (``recipes/stacked.py``)."""
+    if sweep_seeds and not stack:
+        raise ValueError("sweep_seeds=True stacks the lambda sweeps of every seed; it needs stack=True")
     groups: dict[Any, list[Run]] = {}
     for r in runs:
         key: Any = r.name
         if stack and r.method in STACKABLE:
-            key = (r.method, r.domain, r.seed, r.needs)
+            # a seed's sweep waits for that seed's SAC and expected runs; across seeds, for all of them
+            key = (r.method, r.domain) if sweep_seeds else (r.method, r.domain, r.seed, r.needs)
         elif stack_seeds and r.method in SEED_STACKABLE:
             key = (r.method, r.domain)
         groups.setdefault(key, []).append(r)
@@ -193,10 +198,10 @@ def _call(cmd: list[str], log_path: Path, name: str) -> None:
 
 def run_local(runs: Sequence[Run], root: Path, progress: Callable[[Run, dict], None] | None = None,
               logger: str = "csv", stack: bool = False, bf16: str = "off",
-              stack_seeds: bool = False) -> dict[str, dict[str, Any]]:
+              stack_seeds: bool = False, sweep_seeds: bool = False) -> dict[str, dict[str, Any]]:
     """Runs the grid one task after another in this process's order (prerequisites come first)."""
     results: dict[str, dict[str, Any]] = {}
-    for task in tasks(runs, stack, stack_seeds):
+    for task in tasks(runs, stack, stack_seeds, sweep_seeds):
         found = execute_task(task, root, logger, bf16)
         results.update(found)
         for run in task.runs:
@@ -212,7 +217,8 @@ def ready_in_order(runs: Sequence[Run | Task], finished: set[str], started: set[
 
 def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_cpus: int | None = None,
                progress: Callable[[Run, dict], None] | None = None, logger: str = "csv",
-               stack: bool = False, bf16: str = "off", stack_seeds: bool = False) -> dict[str, dict[str, Any]]:
+               stack: bool = False, bf16: str = "off", stack_seeds: bool = False,
+               sweep_seeds: bool = False) -> dict[str, dict[str, Any]]:
     """Runs the grid on Ray, one task (one CPU) per run or stacked group, at most one per CPU in flight.
 
     A free CPU takes the first task in plan order whose prerequisites have finished. Handing
@@ -230,7 +236,7 @@ def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_
     def remote(task: Task) -> dict[str, dict[str, Any]]:
         return execute_task(task, root, logger, bf16)
 
-    todo = tasks(runs, stack, stack_seeds)
+    todo = tasks(runs, stack, stack_seeds, sweep_seeds)
     results: dict[str, dict[str, Any]] = {}
     started: set[str] = set()
     pending: dict[Any, Task] = {}
