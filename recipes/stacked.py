@@ -76,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
             if c.resume:
                 raise ConfigError(f"resume={c.resume!r}: a group resumes from its --checkpoint; "
                                   "leave resume unset")
+            if c.sac.bf16 != "off":
+                raise ConfigError(f"sac.bf16={c.sac.bf16!r} on a member: a group's update is one, so its "
+                                  "precision is the group's; allowed: sac.bf16=off with --bf16 auto|on|off")
             if str(c.get("human", {}).get("kind", "")).startswith("web"):
                 raise ConfigError(f"human={c.human.kind!r} in a stacked group: every member would wait "
                                   "for people in turn; allowed: synthetic humans (run web labelling alone)")

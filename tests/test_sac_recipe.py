@@ -143,6 +143,9 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
          "sac.updater='stacked' is not allowed on the driving domain"),
         (["sac.updater=stacked", "sac.compile=aot_eager"],
          "sac.compile='aot_eager' is not allowed with sac.updater=stacked"),
+        (["sac.bf16=fast"], "sac.bf16='fast' is not allowed; allowed: ['auto', 'on', 'off']"),
+        (["sac.bf16=on", "sac.updater=torchrl"], "sac.bf16='on' is not allowed with sac.updater='torchrl'"),
+        (["domain=highway", "sac.bf16=auto"], "sac.bf16='auto' is not allowed with sac.updater='torchrl'"),
     ],
 )
 def test_bad_input_fails_before_training(tmp_path: Path, args: list[str], message: str) -> None:

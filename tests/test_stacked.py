@@ -16,11 +16,11 @@ from test_eps_recipe import TINY, config, eps  # the EPS recipe's tiny budget an
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
-from eps_torchrl.training import group as group_module
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.group import GroupError, RunGroup
 from eps_torchrl.training.preference_run import build_preference_run
 from eps_torchrl.training.stacked_sac import LoneStackedUpdater, StackedSACError, StackedSACUpdater
+from eps_torchrl.utils import cpu as cpu_module
 from eps_torchrl.utils.cpu import native_bf16
 from tests.helpers import REPO, load_recipe
 
@@ -49,21 +49,28 @@ def actor_weights(run: Path) -> dict[str, torch.Tensor]:
     return {k: v for k, v in state.items() if k.startswith("actor_network_params")}
 
 
-def test_one_member_is_the_recipe_update_bit_for_bit() -> None:
+# The stacked step's batched matmuls and TorchRL's linear layers are the same sums, but BLAS may
+# pick another kernel for a [1, ...] bmm than for an mm: bit for bit on the Xeons here, while on
+# an AMD EPYC the actor's last-layer weight gradient differs in its last bit. So the step is
+# checked to float rounding (at most 6e-8 in a weight after 200 updates there).
+ROUNDING = {"rtol": 1e-5, "atol": 1e-7}
+
+
+def test_one_member_is_the_recipe_update_to_float_rounding() -> None:
     alone, member = updater(0), updater(0)
     stacked = StackedSACUpdater([member])
     for i in range(4):
         torch.manual_seed(100 + i)
         expected = alone(batch(i))
         torch.manual_seed(100 + i)
-        assert torch.equal(stacked([batch(i)])[0], expected)
+        torch.testing.assert_close(stacked([batch(i)])[0], expected, **ROUNDING)
     stacked.write_back(0, member)
     ours, theirs = alone.loss.state_dict(), member.loss.state_dict()
     for name in ours:
-        assert torch.equal(ours[name], theirs[name]), name
+        torch.testing.assert_close(theirs[name], ours[name], **ROUNDING, msg=name)
     adam_a, adam_b = alone.optimizer.state_dict()["state"], member.optimizer.state_dict()["state"]
     for i in adam_a:
-        assert torch.equal(adam_a[i]["exp_avg_sq"], adam_b[i]["exp_avg_sq"])
+        torch.testing.assert_close(adam_b[i]["exp_avg_sq"], adam_a[i]["exp_avg_sq"], **ROUNDING)
         assert torch.equal(adam_a[i]["step"], adam_b[i]["step"])
 
 
@@ -151,23 +158,29 @@ def test_a_group_of_one_is_the_run_alone(tmp_path: Path, kind: tuple[str, ...]) 
     group.train()
     (member,) = group.finish()
     assert member["stacked_group"]["members"] == 1
-    for key in ("return_mean", "explicability", "preference_accuracy", "updates"):
-        assert member[key] == alone[key], key
+    assert member["updates"] == alone["updates"]
+    for key in ("return_mean", "explicability", "preference_accuracy"):
+        assert member[key] == pytest.approx(alone[key], rel=1e-4), key
     a, b = actor_weights(tmp_path / "alone"), actor_weights(tmp_path / "member")
-    assert all(torch.equal(a[k], b[k]) for k in a)
+    for k in a:  # TorchRL's layers against the stacked bmm: to float rounding (ROUNDING above)
+        torch.testing.assert_close(b[k], a[k], rtol=1e-4, atol=1e-6, msg=k)
 
 
-def test_a_lone_stacked_run_is_a_default_group_of_one(tmp_path: Path) -> None:
+@pytest.mark.parametrize("bf16", ["off", "on"])
+def test_a_lone_stacked_run_is_a_default_group_of_one(tmp_path: Path, bf16: str) -> None:
     """``sac.updater=stacked`` (the default) alone trains as a group of one (presampled batches,
-    fused Adam) does, bit for bit; the group replaces the member's own stacked step by its own."""
-    alone = eps.train_eps(config(tmp_path / "alone", "frames=400"))
-    assert alone["sac_updater"] == "stacked"
-    run = build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)
-    group = RunGroup([run], tmp_path / "group.pt")
+    fused Adam) does, bit for bit; the group replaces the member's own stacked step by its own.
+    ``sac.bf16=on`` alone is a group of one with ``bf16=True``."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "bf16=True on a CPU without bf16")  # slower there, still right
+        alone = eps.train_eps(config(tmp_path / "alone", "frames=400", f"sac.bf16={bf16}"))
+        assert alone["sac_updater"] == "stacked" and alone["sac_bf16"] is (bf16 == "on")
+        run = build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)
+        group = RunGroup([run], tmp_path / "group.pt", bf16=bf16 == "on")
     assert isinstance(run.trainer.updater, SACUpdater)
     group.train()
     (member,) = group.finish()
-    for key in ("return_mean", "explicability", "preference_accuracy", "updates", "sac_updater"):
+    for key in ("return_mean", "explicability", "preference_accuracy", "updates", "sac_updater", "sac_bf16"):
         assert member[key] == alone[key], key
     a, b = actor_weights(tmp_path / "alone"), actor_weights(tmp_path / "member")
     assert all(torch.equal(a[k], b[k]) for k in a)
@@ -235,7 +248,7 @@ def test_the_cli_trains_a_group_and_names_bad_input(tmp_path: Path, capsys) -> N
     # bad input, through the same main() in this process (a CLI call costs seconds of imports)
     argv = cmd[2:]
     for extra, message in (("resume=x.pt", "resume='x.pt'"), ("human=web", "human='web' in a stacked group"),
-                           ("lamda=2", "lamda")):
+                           ("lamda=2", "lamda"), ("sac.bf16=on", "sac.bf16='on' on a member")):
         assert stacked.main([*argv, extra]) == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, err
@@ -276,10 +289,10 @@ def test_a_sac_group_logs_each_member_to_its_own_wandb_run(tmp_path: Path) -> No
 
 def test_bf16_on_a_cpu_without_bf16_instructions_warns(tmp_path: Path, monkeypatch) -> None:
     run = build_preference_run(config(tmp_path / "a"), eps.TASK_WEIGHT)
-    monkeypatch.setattr(group_module, "native_bf16", lambda: False)
+    monkeypatch.setattr(cpu_module, "native_bf16", lambda: False)
     with pytest.warns(UserWarning, match="without bf16 instructions"):
         RunGroup([run], tmp_path / "g.pt", bf16=True)
-    monkeypatch.setattr(group_module, "native_bf16", lambda: True)
+    monkeypatch.setattr(cpu_module, "native_bf16", lambda: True)
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
         RunGroup([run], tmp_path / "g.pt", bf16=True)

@@ -20,6 +20,7 @@ from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
 from eps_torchrl.transforms.reshaped_reward import BOUNDS, SPREADS, STEPS
+from eps_torchrl.utils.cpu import BF16_MODES
 
 
 class ConfigError(ValueError):
@@ -60,6 +61,9 @@ class SACConfig:
     # auto (stacked for continuous actions, torchrl for the driving domain's discrete ones, or
     # with compile) | torchrl (TorchRL's SACLoss) | stacked (the same losses as one batched step)
     updater: str = "auto"
+    # the stacked step's forward in bfloat16 autocast: off | on | auto (on where the CPU has
+    # bf16 instructions, eps_torchrl.utils.cpu); weights and Adam stay fp32
+    bf16: str = "off"
 
 
 @dataclass
@@ -299,6 +303,12 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
     if cfg.sac.updater == "stacked" and cfg.sac.compile:
         raise ConfigError(f"sac.compile={cfg.sac.compile!r} is not allowed with sac.updater=stacked; "
                           "allowed: sac.compile=null, or sac.updater=torchrl (compile is for TorchRL's loss)")
+    if cfg.sac.bf16 not in BF16_MODES:
+        raise ConfigError(f"sac.bf16={cfg.sac.bf16!r} is not allowed; allowed: {list(BF16_MODES)}")
+    if cfg.sac.bf16 != "off" and (update := resolved_updater(cfg)) != "stacked":
+        raise ConfigError(f"sac.bf16={cfg.sac.bf16!r} is not allowed with sac.updater={update!r}; "
+                          "allowed: sac.bf16=off, or the stacked step (sac.updater=auto or stacked, "
+                          "continuous actions, no sac.compile)")
     if cfg.sac.updater == "stacked" and is_driving(cfg):
         raise ConfigError("sac.updater='stacked' is not allowed on the driving domain (discrete actions: "
                           "DiscreteSACLoss does not stack); allowed: auto, torchrl")

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import time
-import warnings
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -31,7 +30,7 @@ from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.sac_update import METRIC_NAMES
 from eps_torchrl.training.stacked_sac import LoneStackedUpdater, StackedSACUpdater
 from eps_torchrl.utils.atomic import atomic_write
-from eps_torchrl.utils.cpu import native_bf16
+from eps_torchrl.utils.cpu import warn_if_bf16_is_slow
 
 SCHEDULE = ("frames", "frames_per_batch", "init_random_frames", "updates_per_frame", "eval_every",
             "checkpoint_every")
@@ -65,11 +64,7 @@ class RunGroup:
             raise GroupError("runs is empty; a group needs at least one run")
         self.runs, self.checkpoint, self.bf16, self.presample = list(runs), Path(checkpoint), bf16, presample
         self.fused_adam = fused_adam
-        if bf16 and not native_bf16():
-            warnings.warn("bf16=True on a CPU without bf16 instructions (no amx_bf16 or avx512_bf16): "
-                          "the stacked update will be slower than in fp32 (2.58x for a SAC group in "
-                          "benchmarks/results/cpu_without_bf16); recipes/stacked.py --bf16 auto avoids it",
-                          stacklevel=2)
+        warn_if_bf16_is_slow(bf16)
         self.trainers = [r.trainer for r in self.runs]
         for t in self.trainers:  # the group's step replaces a member's own stacked step of one
             if isinstance(t.updater, LoneStackedUpdater):
@@ -169,7 +164,7 @@ class RunGroup:
                  "fused_adam": self.fused_adam, "checkpoint": str(self.checkpoint)}
         for run in self.runs:
             run.close()
-            result = {**run.finish(), "sac_updater": "stacked", "stacked_group": group}
+            result = {**run.finish(), "sac_updater": "stacked", "sac_bf16": self.bf16, "stacked_group": group}
             text = (json.dumps(result, indent=2) + "\n").encode()
             atomic_write(run.trainer.run_dir / "eval.json", lambda f, text=text: f.write(text))
             results.append(result)

@@ -39,7 +39,7 @@ from eps_torchrl.training.loop import LoopSettings, OffPolicyTrainer
 from eps_torchrl.training.sac_update import SACUpdater, make_discrete_sac_loss, make_sac_loss
 from eps_torchrl.training.stacked_sac import LoneStackedUpdater
 from eps_torchrl.utils.atomic import atomic_write
-from eps_torchrl.utils.cpu import usable_cores
+from eps_torchrl.utils.cpu import resolve_bf16, usable_cores, warn_if_bf16_is_slow
 from eps_torchrl.utils.heap import keep_freed_memory, peak_resident_mb
 
 
@@ -153,7 +153,11 @@ def make_sac(cfg: DictConfig, env: EnvBase) -> SACUpdater | LoneStackedUpdater:
         obs_range=(0.0, float(env.layout.size)), device=cfg.device,
     )
     updater = SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
-    return LoneStackedUpdater(updater) if resolved_updater(cfg) == "stacked" else updater
+    if resolved_updater(cfg) != "stacked":
+        return updater
+    bf16 = resolve_bf16(cfg.sac.bf16)
+    warn_if_bf16_is_slow(bf16)
+    return LoneStackedUpdater(updater, bf16=bf16)
 
 
 def make_collector(env: EnvBase, policy: TensorDictModuleBase, cfg: DictConfig) -> Collector:
@@ -206,7 +210,8 @@ def finish_run(
         log_video(setup.logger, "eval/drive", gif, step=trainer.frames)
     counts = {"frames": trainer.frames, "updates": trainer.updates,
               "wall_seconds": round(trainer.wall_seconds, 2), "threads": torch.get_num_threads(),
-              "sac_updater": resolved_updater(cfg)}
+              "sac_updater": resolved_updater(cfg),
+              "sac_bf16": isinstance(trainer.updater, LoneStackedUpdater) and trainer.updater.bf16}
     return write_results(setup, cfg, metrics, episodes, {**counts, **(extra or {})}, measure)
 
 

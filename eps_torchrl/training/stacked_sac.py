@@ -187,21 +187,25 @@ class StackedSACUpdater:
 class LoneStackedUpdater:
     """A lone run's SAC update as the stacked step of one member (``sac.updater=stacked``).
 
-    The same SACLoss maths as the recipe's ``SACUpdater`` (bit for bit without fused Adam), in
-    batched matmuls with PyTorch's fused Adam: 1.4-1.6x cheaper per update than TorchRL's SACLoss
-    at one thread, 1.7-1.8x at two, on a CPU without bf16 instructions (1.5x on an AMX CPU;
-    ``benchmarks/results/lone_stacked/``). ``inner`` stays the run's ``SACUpdater``: its actor
-    is the acting policy (``sync`` copies the step's weights into it) and its ``state_dict`` is
-    the checkpoint, so checkpoints are the recipe's own.
+    The same SACLoss maths as the recipe's ``SACUpdater`` (without fused Adam, bit for bit where
+    BLAS takes the same kernels for its batched matmuls, as on the Xeons here, and to float
+    rounding on an AMD EPYC), in batched matmuls with PyTorch's fused Adam: 1.4-1.6x cheaper
+    per update than TorchRL's SACLoss at one thread, 1.7-1.8x at two, on a CPU without bf16
+    instructions (1.5x on an AMX CPU; ``benchmarks/results/lone_stacked/``).
+    ``inner`` stays the run's ``SACUpdater``: its actor is the acting policy (``sync`` copies
+    the step's weights into it) and its ``state_dict`` is the checkpoint, so checkpoints are
+    the recipe's own.
     ``presample``: the trainer draws a batch's updates in one buffer call (``sample_batches``).
+    ``bf16``: the forward in bfloat16 autocast (``sac.bf16``), a speed-up only on CPUs with bf16
+    instructions.
     """
 
     presample = True
 
-    def __init__(self, updater: SACUpdater, fused_adam: bool = True) -> None:
-        self.inner, self.fused_adam = updater, fused_adam
+    def __init__(self, updater: SACUpdater, fused_adam: bool = True, bf16: bool = False) -> None:
+        self.inner, self.fused_adam, self.bf16 = updater, fused_adam, bf16
         self.loss = updater.loss
-        self.stacked = StackedSACUpdater([updater], fused_adam=fused_adam)
+        self.stacked = StackedSACUpdater([updater], bf16=bf16, fused_adam=fused_adam)
 
     def __call__(self, batch: TensorDictBase) -> torch.Tensor:
         """One update; the detached metrics in the order of ``METRIC_NAMES``."""
@@ -217,7 +221,7 @@ class LoneStackedUpdater:
 
     def load_state_dict(self, state: dict) -> None:
         self.inner.load_state_dict(state)
-        self.stacked = StackedSACUpdater([self.inner], fused_adam=self.fused_adam)
+        self.stacked = StackedSACUpdater([self.inner], bf16=self.bf16, fused_adam=self.fused_adam)
 
 
 def stack_batches(batches: Sequence[TensorDictBase]) -> dict[str, torch.Tensor]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import platform
+import warnings
 from pathlib import Path
 
 import torch
@@ -61,6 +62,14 @@ def resolve_bf16(mode: str, flags: frozenset[str] | None = None) -> bool:
     """``--bf16``'s mode as a yes or no: ``on``, ``off``, or ``auto`` (on where bf16 is native)."""
     check_bf16_mode(mode)
     return mode == "on" or (mode == "auto" and native_bf16(flags))
+
+
+def warn_if_bf16_is_slow(bf16: bool, stacklevel: int = 3) -> None:
+    """Warns when bf16 autocast is asked for on a CPU without bf16 instructions, where it is slower."""
+    if bf16 and not native_bf16():
+        warnings.warn("bf16=True on a CPU without bf16 instructions (no amx_bf16 or avx512_bf16): "
+                      "the stacked update will be slower than in fp32 (2.58x for a SAC group in "
+                      "benchmarks/results/cpu_without_bf16); bf16 'auto' avoids it", stacklevel=stacklevel)
 
 
 def usable_cores() -> int:
