@@ -99,6 +99,10 @@ def test_a_torchrl_checkpoint_resumes_under_the_stacked_update(tmp_path: Path) -
     assert resumed["frames"] == 400 and resumed["updates"] == first["updates"] + 200  # 2 batches of 100
     after = _actor_state(run)
     assert not all(torch.equal(before[k], after[k]) for k in before)  # it trained on
+    # sac.bf16 is how the step computes, like sac.updater: an fp32 checkpoint resumes in bf16
+    bf16 = sac.train_sac(config(run, "logger=none", "frames=600", "sac.bf16=on",
+                                f"resume={run / 'checkpoints' / 'last.pt'}"))
+    assert bf16["sac_bf16"] is True and resumed["sac_bf16"] is False and bf16["frames"] == 600
 
 
 def test_two_seeded_runs_are_identical_and_seeds_differ(tmp_path: Path) -> None:
