@@ -171,12 +171,10 @@ def test_a_lone_stacked_run_is_a_default_group_of_one(tmp_path: Path, bf16: str)
     """``sac.updater=stacked`` (the default) alone trains as a group of one (presampled batches,
     fused Adam) does, bit for bit; the group replaces the member's own stacked step by its own.
     ``sac.bf16=on`` alone is a group of one with ``bf16=True``."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "bf16=True on a CPU without bf16")  # slower there, still right
-        alone = eps.train_eps(config(tmp_path / "alone", "frames=400", f"sac.bf16={bf16}"))
-        assert alone["sac_updater"] == "stacked" and alone["sac_bf16"] is (bf16 == "on")
-        run = build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)
-        group = RunGroup([run], tmp_path / "group.pt", bf16=bf16 == "on")
+    alone = eps.train_eps(config(tmp_path / "alone", "frames=400", f"sac.bf16={bf16}"))
+    assert alone["sac_updater"] == "stacked" and alone["sac_bf16"] is (bf16 == "on")
+    run = build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)
+    group = RunGroup([run], tmp_path / "group.pt", bf16=bf16 == "on")  # UserWarnings: ignored in pyproject
     assert isinstance(run.trainer.updater, SACUpdater)
     group.train()
     (member,) = group.finish()
