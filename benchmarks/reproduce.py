@@ -14,6 +14,8 @@ stopped call's too), so ``results.json`` gives the grid's time over all its call
     python benchmarks/reproduce.py --stack --stack-seeds --stack-sweep-seeds --bf16   # a domain's sweeps
                                      # of every seed as one group too (15 runs a group, not 5)
                                      # (--bf16: bf16 where the CPU has bf16 instructions, else fp32)
+    python benchmarks/reproduce.py --stack --stack-seeds --stack-sweep-seeds --stack-domains --bf16
+                                     # and the seed groups of every domain as one (12 runs, not 3)
     python benchmarks/reproduce.py --stack --stack-seeds --bf16 --report progress/   # its runs so far
 
 ``--report DIR`` trains nothing: it writes the table, results.json and figures of the runs
@@ -74,6 +76,10 @@ def main() -> None:
     ap.add_argument("--stack-sweep-seeds", action="store_true",
                     help="with --stack: each domain's lambda sweeps of EPS and oracle EPS over every seed as "
                          "one stacked group (15 runs at 5 lambdas and 3 seeds, not 5)")
+    ap.add_argument("--stack-domains", action="store_true",
+                    help="with --stack-seeds: those seed groups over every domain as one group (12 runs "
+                         "at 4 domains and 3 seeds, not 3; a domain's EPS sweeps then wait for every "
+                         "domain's SAC and expected runs)")
     ap.add_argument("--bf16", nargs="?", const="auto", default="off", choices=BF16_MODES,
                     help="the stacked groups' update in bf16 autocast: auto (the bare flag) where the "
                          "CPU has bf16 instructions (fp32 elsewhere, where bf16 is slower), on, off")
@@ -83,13 +89,16 @@ def main() -> None:
     args = ap.parse_args()
     if args.stack_sweep_seeds and not args.stack:
         ap.error("--stack-sweep-seeds stacks the lambda sweeps of every seed; it needs --stack")
+    if args.stack_domains and not args.stack_seeds:
+        ap.error("--stack-domains stacks the seed groups of every domain; it needs --stack-seeds")
     root = args.out / "runs"
     extra = [f"frames={args.frames}"] if args.frames else []
     runs = plan(args.methods, args.domains, args.lams, args.seeds, root=root, extra=extra,
                 eps_extra=args.eps_overrides)
     grid = {"methods": args.methods, "domains": args.domains, "lams": args.lams, "seeds": args.seeds,
             "frames": args.frames, "eps_overrides": args.eps_overrides, "stack": args.stack,
-            "stack_seeds": args.stack_seeds, "stack_sweep_seeds": args.stack_sweep_seeds, "bf16": args.bf16,
+            "stack_seeds": args.stack_seeds, "stack_sweep_seeds": args.stack_sweep_seeds,
+            "stack_domains": args.stack_domains, "bf16": args.bf16,
             "runs": len(runs)}
     if args.report is not None:
         report_progress(runs, root, args.out / "grid_clock.json", args.report, grid)
@@ -108,11 +117,12 @@ def main() -> None:
 
     if args.local:
         results = run_local(runs, root, progress, stack=args.stack, bf16=args.bf16,
-                            stack_seeds=args.stack_seeds, sweep_seeds=args.stack_sweep_seeds)
+                            stack_seeds=args.stack_seeds, sweep_seeds=args.stack_sweep_seeds,
+                            stack_domains=args.stack_domains)
     else:
         results = run_on_ray(runs, root, address=args.address, num_cpus=args.num_cpus, progress=progress,
                              stack=args.stack, bf16=args.bf16, stack_seeds=args.stack_seeds,
-                             sweep_seeds=args.stack_sweep_seeds)
+                             sweep_seeds=args.stack_sweep_seeds, stack_domains=args.stack_domains)
     bar.close()
     total = clock.stop()
     write_report(runs, results, root, args.out, grid | {

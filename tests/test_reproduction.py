@@ -360,6 +360,25 @@ def test_sweep_seeds_stacks_a_domains_sweeps_of_every_seed_as_one_task() -> None
         tasks(runs, sweep_seeds=True)
 
 
+def test_stack_domains_stacks_the_seed_groups_of_every_domain_as_one_task() -> None:
+    runs = plan(["sac", "expected", "eps"], ["d1", "d2"], [0.0, 1.0], [0, 1])
+    grouped = tasks(runs, stack=True, stack_seeds=True, sweep_seeds=True, stack_domains=True)
+    assert [t.name for t in grouped] == ["sac_d1+d2_seed0+1_stack4", "expected_d1+d2_seed0+1_stack4",
+                                         "eps_d1_seed0+1_stack4", "eps_d2_seed0+1_stack4"]
+    assert [(r.domain, r.seed) for r in grouped[0].runs] == [(d, s) for d in ("d1", "d2") for s in (0, 1)]
+    # Each domain's sweep still waits for its own domain's runs only, which the one SAC task holds.
+    assert set(grouped[3].needs) == {f"{m}_d2_seed{s}" for m in ("sac", "expected") for s in (0, 1)}
+    assert ready_in_order(grouped, set(), set()) == grouped[:2]
+    finished = {r.name for t in grouped[:2] for r in t.runs}
+    assert ready_in_order(grouped, finished, {t.name for t in grouped[:2]}) == grouped[2:]
+    # One domain: the same tasks, under the same names, as without it (a grid resumes either way).
+    one = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0, 1])
+    across = tasks(one, stack=True, stack_seeds=True, stack_domains=True)
+    assert across == tasks(one, stack=True, stack_seeds=True)
+    with pytest.raises(ValueError, match="stack_domains=True .* needs stack_seeds=True"):
+        tasks(runs, stack=True, stack_domains=True)
+
+
 @pytest.mark.slow  # a group resumes in test_stacked.py
 def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path: Path) -> None:
     short = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=(*TINY, "frames=200"))
@@ -414,6 +433,15 @@ def test_a_tiny_grid_trains_a_domains_sweeps_of_every_seed_as_one_group(tmp_path
     assert {(r["seed"], r["lam"]) for r in eps.values()} == {(s, lam) for s in (0, 1) for lam in (0.0, 1.0)}
     assert all("win_rate_vs_sac" in r for r in eps.values())  # each against its own seed's SAC
     assert (tmp_path / "eps_d1_seed0+1_stack4.log").is_file()
+
+
+def test_a_tiny_grid_trains_the_sac_seeds_of_two_domains_as_one_group(tmp_path: Path) -> None:
+    runs = plan(["sac"], ["d1", "d3"], [1.0], [0, 1], root=tmp_path, extra=TINY)
+    results = run_local(runs, tmp_path, stack_seeds=True, stack_domains=True)
+    assert sorted(results) == [f"sac_{d}_seed{s}" for d in ("d1", "d3") for s in (0, 1)]
+    assert all(r["stacked_group"]["members"] == 4 for r in results.values())
+    assert [results[f"sac_{d}_seed0"]["domain"] for d in ("d1", "d3")] == ["d1", "d3"]
+    assert (tmp_path / "sac_d1+d3_seed0+1_stack4.log").is_file()
 
 
 def test_first_arrival_is_the_first_evaluation_at_the_success_rate(tmp_path: Path) -> None:

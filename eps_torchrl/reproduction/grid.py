@@ -126,7 +126,8 @@ class Task:
     def name(self) -> str:
         r = self.runs[0]
         seeds = "+".join(str(s) for s in dict.fromkeys(run.seed for run in self.runs))
-        return r.name if len(self.runs) == 1 else f"{r.method}_{r.domain}_seed{seeds}_stack{len(self.runs)}"
+        domains = "+".join(dict.fromkeys(run.domain for run in self.runs))
+        return r.name if len(self.runs) == 1 else f"{r.method}_{domains}_seed{seeds}_stack{len(self.runs)}"
 
     @property
     def needs(self) -> tuple[str, ...]:
@@ -134,14 +135,17 @@ class Task:
 
 
 def tasks(runs: Sequence[Run], stack: bool = False, stack_seeds: bool = False,
-          sweep_seeds: bool = False) -> list[Task]:
+          sweep_seeds: bool = False, stack_domains: bool = False) -> list[Task]:
     """The grid's tasks in plan order (a task sits where its first run is); with ``stack`` each
     (method, domain, seed) sweep over lambda of EPS and oracle EPS is one task, and with
     ``sweep_seeds`` too each (method, domain) sweep over every seed and lambda; with
-    ``stack_seeds`` each domain's seeds of SAC, the expected policy, DRLHP and unbiased EPS;
-    a task of several runs trains as one group (``recipes/stacked.py``)."""
+    ``stack_seeds`` each domain's seeds of SAC, the expected policy, DRLHP and unbiased EPS,
+    and with ``stack_domains`` too those seeds of every domain (a small group's step costs more
+    per run); a task of several runs trains as one group (``recipes/stacked.py``)."""
     if sweep_seeds and not stack:
         raise ValueError("sweep_seeds=True stacks the lambda sweeps of every seed; it needs stack=True")
+    if stack_domains and not stack_seeds:
+        raise ValueError("stack_domains=True stacks the seed groups of every domain; it needs stack_seeds=True")
     groups: dict[Any, list[Run]] = {}
     for r in runs:
         key: Any = r.name
@@ -149,7 +153,7 @@ def tasks(runs: Sequence[Run], stack: bool = False, stack_seeds: bool = False,
             # a seed's sweep waits for that seed's SAC and expected runs; across seeds, for all of them
             key = (r.method, r.domain) if sweep_seeds else (r.method, r.domain, r.seed, r.needs)
         elif stack_seeds and r.method in SEED_STACKABLE:
-            key = (r.method, r.domain)
+            key = (r.method,) if stack_domains else (r.method, r.domain)
         groups.setdefault(key, []).append(r)
     return [Task(tuple(g)) for g in groups.values()]
 
@@ -198,10 +202,11 @@ def _call(cmd: list[str], log_path: Path, name: str) -> None:
 
 def run_local(runs: Sequence[Run], root: Path, progress: Callable[[Run, dict], None] | None = None,
               logger: str = "csv", stack: bool = False, bf16: str = "off",
-              stack_seeds: bool = False, sweep_seeds: bool = False) -> dict[str, dict[str, Any]]:
+              stack_seeds: bool = False, sweep_seeds: bool = False,
+              stack_domains: bool = False) -> dict[str, dict[str, Any]]:
     """Runs the grid one task after another in this process's order (prerequisites come first)."""
     results: dict[str, dict[str, Any]] = {}
-    for task in tasks(runs, stack, stack_seeds, sweep_seeds):
+    for task in tasks(runs, stack, stack_seeds, sweep_seeds, stack_domains):
         found = execute_task(task, root, logger, bf16)
         results.update(found)
         for run in task.runs:
@@ -218,7 +223,7 @@ def ready_in_order(runs: Sequence[Run | Task], finished: set[str], started: set[
 def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_cpus: int | None = None,
                progress: Callable[[Run, dict], None] | None = None, logger: str = "csv",
                stack: bool = False, bf16: str = "off", stack_seeds: bool = False,
-               sweep_seeds: bool = False) -> dict[str, dict[str, Any]]:
+               sweep_seeds: bool = False, stack_domains: bool = False) -> dict[str, dict[str, Any]]:
     """Runs the grid on Ray, one task (one CPU) per run or stacked group, at most one per CPU in flight.
 
     A free CPU takes the first task in plan order whose prerequisites have finished. Handing
@@ -236,7 +241,7 @@ def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_
     def remote(task: Task) -> dict[str, dict[str, Any]]:
         return execute_task(task, root, logger, bf16)
 
-    todo = tasks(runs, stack, stack_seeds, sweep_seeds)
+    todo = tasks(runs, stack, stack_seeds, sweep_seeds, stack_domains)
     results: dict[str, dict[str, Any]] = {}
     started: set[str] = set()
     pending: dict[Any, Task] = {}
