@@ -81,8 +81,9 @@ def main() -> None:
                          "at 4 domains and 3 seeds, not 3; a domain's EPS sweeps then wait for every "
                          "domain's SAC and expected runs)")
     ap.add_argument("--bf16", nargs="?", const="auto", default="off", choices=BF16_MODES,
-                    help="the stacked groups' update in bf16 autocast: auto (the bare flag) where the "
-                         "CPU has bf16 instructions (fp32 elsewhere, where bf16 is slower), on, off")
+                    help="the stacked groups' update and the u^_H fits (preferences.bf16) in bf16 "
+                         "autocast: auto (the bare flag) where the CPU has bf16 instructions (fp32 "
+                         "elsewhere, where bf16 is slower), on, off")
     ap.add_argument("--report", type=Path, metavar="DIR",
                     help="train nothing: write the table, results.json and figures of the runs of this "
                          "grid that have finished so far into DIR (the grid's own files are left alone)")
@@ -93,8 +94,10 @@ def main() -> None:
         ap.error("--stack-domains stacks the seed groups of every domain; it needs --stack-seeds")
     root = args.out / "runs"
     extra = [f"frames={args.frames}"] if args.frames else []
+    # --bf16 reaches the u^_H fits too (preferences.bf16), in every run that fits one
+    fit_extra = [f"preferences.bf16={args.bf16}"] if args.bf16 != "off" else []
     runs = plan(args.methods, args.domains, args.lams, args.seeds, root=root, extra=extra,
-                eps_extra=args.eps_overrides)
+                eps_extra=args.eps_overrides, fit_extra=fit_extra)
     grid = {"methods": args.methods, "domains": args.domains, "lams": args.lams, "seeds": args.seeds,
             "frames": args.frames, "eps_overrides": args.eps_overrides, "stack": args.stack,
             "stack_seeds": args.stack_seeds, "stack_sweep_seeds": args.stack_sweep_seeds,

@@ -51,6 +51,23 @@ def test_unbiased_human_and_labeler_settings_from_the_command_line(tmp_path: Pat
     assert result["human"] == "unbiased" and result["queries"] == 40
 
 
+def test_preferences_bf16_fits_in_bf16_and_a_checkpoint_resumes_either_way(tmp_path: Path) -> None:
+    bf16 = eps.train_eps(config(tmp_path / "bf16", "frames=400", "preferences.bf16=on"))
+    assert bf16["preferences_bf16"] is True and bf16["queries"] == 40
+    assert 0.0 <= bf16["preference_accuracy"] <= 1.0
+    fp32 = eps.train_eps(config(tmp_path / "fp32", "frames=400"))
+    assert fp32["preferences_bf16"] is False
+    hooks = {name: torch.load(tmp_path / name / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
+             for name in ("bf16", "fp32")}
+    weights = [next(v for k, v in hooks[name]["reward"].items() if k.endswith("weight"))
+               for name in ("bf16", "fp32")]
+    assert weights[0].shape == weights[1].shape and not torch.equal(*weights)  # bf16 reached the fit
+    # preferences.bf16 is how the fits compute, like sac.bf16: the checkpoint resumes in fp32
+    last = tmp_path / "bf16" / "checkpoints" / "last.pt"
+    resumed = eps.train_eps(config(tmp_path / "bf16", f"resume={last}"))
+    assert resumed["preferences_bf16"] is False and resumed["frames"] == 600
+
+
 def test_oracle_mode_learns_nothing_and_reports_no_accuracy(tmp_path: Path) -> None:
     result = eps.train_eps(config(tmp_path, "oracle=true", "frames=400"))
     assert result["oracle"] is True and result["queries"] == 0
@@ -156,11 +173,14 @@ def test_the_stored_u_follows_u_hat_and_an_older_buffer_gets_it_on_resume(tmp_pa
      ("preferences.bound=human",
       "preferences.bound='human' is not allowed; allowed: ['auto', 'none', 'task_reward']"),
      ("preferences.bound_steps=first",
-      "preferences.bound_steps='first' is not allowed; allowed: ['nonterminal', 'all']")],
+      "preferences.bound_steps='first' is not allowed; allowed: ['nonterminal', 'all']"),
+     ("preferences.bf16=fast", "preferences.bf16='fast' is not allowed; allowed: ['auto', 'on', 'off']"),
+     ("oracle=true preferences.bf16=on",
+      "preferences.bf16='on' is not allowed with oracle=true (the oracle fits nothing)")],
 )
 def test_bad_preference_config(tmp_path: Path, override: str, message: str) -> None:
     with pytest.raises(ValueError) as err:
-        eps.train_eps(config(tmp_path, override))
+        eps.train_eps(config(tmp_path, *override.split()))
     assert message in str(err.value)
 
 

@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDict
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.modules.ensemble import EnsembleMLP
@@ -17,7 +18,7 @@ from eps_torchrl.preferences.models import (
     preference_accuracy,
     preference_loss,
 )
-from eps_torchrl.training.fit import fit_dynamics
+from eps_torchrl.training.fit import bradley_terry_pair_logits, fit_dynamics, fit_reward
 
 
 def rollout(seed: int, batch: int = 256, steps: int = 40):
@@ -120,3 +121,55 @@ def test_accuracy_counts_strict_labels_with_the_ensemble_mean() -> None:
     logits = torch.tensor([[1.0, 3.0], [-1.0, -0.5], [2.0, -4.0], [5.0, 5.0]])
     labels = torch.tensor([1.0, 1.0, 0.0, 0.5])
     assert preference_accuracy(logits, labels) == pytest.approx(2 / 3)
+
+
+def test_under_bf16_autocast_the_hidden_layers_run_in_bf16_and_the_output_layer_in_fp32() -> None:
+    net = EnsembleMLP(4, 2, (32, 32), members=3, obs_dim=2, obs_range=(0.0, 7.0))
+    x = torch.rand(5, 4)
+    seen = []
+    hooks = [layer.register_forward_hook(lambda m, i, o: seen.append(o.dtype)) for layer in net.layers]
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = net(x)
+    full = net(x)
+    for h in hooks:
+        h.remove()
+    assert seen == [torch.bfloat16, torch.bfloat16] + [torch.float32] * 4  # fp32 throughout without
+    assert out.dtype == torch.float32
+    torch.testing.assert_close(out, full, rtol=0.05, atol=0.05)  # bf16 rounding of the hidden layers
+
+
+def test_a_bf16_reward_fit_learns_the_preferences_as_the_fp32_fit_does() -> None:
+    """Pairs of 5-step segments preferred by their summed x: both fits reach the same accuracy,
+    and bf16 moves the fitted reward far less than the reward's own spread."""
+    g = torch.Generator().manual_seed(0)
+    obs = 7 * torch.rand(400, 2, 5, 2, generator=g)
+    pairs = TensorDict({"observation": obs, "action": torch.rand(400, 2, 5, 2, generator=g) * 2 - 1},
+                       batch_size=[400, 2, 5])
+    score = obs[..., 0].sum(-1)
+    labels = (score[:, 0] > score[:, 1]).float()
+    fitted = {}
+    for bf16 in (False, True):
+        torch.manual_seed(0)
+        reward = SurrogateReward(2, 2, hidden=(64, 64))
+        logits = lambda p, r=reward: bradley_terry_pair_logits(r, p)  # noqa: E731
+        losses = fit_reward(reward, logits, pairs[:300], labels[:300], epochs=15, lr=1e-3, bf16=bf16)
+        assert all(math.isfinite(v) for v in losses) and losses[-1] < 0.6 * losses[0]
+        with torch.no_grad():
+            fitted[bf16] = (preference_accuracy(logits(pairs[300:]), labels[300:]),
+                            reward.predict(obs[300:], pairs[300:]["action"])[0])
+    assert fitted[True][0] > 0.85 and abs(fitted[True][0] - fitted[False][0]) < 0.05
+    gap = (fitted[True][1] - fitted[False][1]).abs().mean()
+    assert gap < 0.1 * fitted[False][1].std()
+
+
+def test_a_bf16_dynamics_fit_reaches_the_fp32_fits_likelihood() -> None:
+    data = rollout(0, batch=64, steps=40).reshape(-1)
+    held_out = rollout(1, batch=64, steps=10).reshape(-1)
+    nll = {}
+    for bf16 in (False, True):
+        torch.manual_seed(0)
+        model = GaussianDynamics(2, 2, hidden=(64, 64), walls=make_navigation("d1").layout.wall_mask())
+        fit_dynamics(model, data, steps=300, seed=0, bf16=bf16)
+        with torch.no_grad():
+            nll[bf16] = model.nll(held_out).item()
+    assert nll[True] != nll[False] and abs(nll[True] - nll[False]) < 0.05 * abs(nll[False]) + 0.05

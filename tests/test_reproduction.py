@@ -57,6 +57,9 @@ def test_eps_overrides_reach_the_eps_runs_only() -> None:
                 ["d3"], [1.0], [0], eps_extra=["preferences.bound=task_reward"])
     bounded = {r.method for r in runs if "preferences.bound=task_reward" in r.overrides}
     assert bounded == {"eps", "eps_oracle", "eps_unbiased"}
+    fitted = plan(METHODS, ["d3"], [1.0], [0], fit_extra=["preferences.bf16=auto"])
+    in_bf16 = {r.method for r in fitted if "preferences.bf16=auto" in r.overrides}
+    assert in_bf16 == {"drlhp", "eps", "eps_unbiased"}
 
 
 def test_spearman_matches_known_values() -> None:

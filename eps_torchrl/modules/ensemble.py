@@ -37,6 +37,8 @@ class EnsembleMLP(nn.Module):
     stay in front.
 
     The observation part of the input is centred to about ``[-1, 1]`` (``obs_range``).
+    Under CPU bfloat16 autocast the hidden layers run in bf16 and the output layer in fp32, so
+    the outputs (a Gaussian's mean and log-std) keep fp32's resolution.
     """
 
     def __init__(self, in_features: int, out_features: int, hidden: Sequence[int] = (256, 256),
@@ -60,8 +62,9 @@ class EnsembleMLP(nn.Module):
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         x = (torch.cat(inputs, -1) - self.in_shift) / self.in_scale
         x = x.unsqueeze(0).expand(self.members, *x.shape)
-        for i, layer in enumerate(self.layers):
-            x = layer(x)
-            if i < len(self.layers) - 1:
-                x = torch.relu(x)
-        return x.movedim(0, -2)
+        for layer in self.layers[:-1]:
+            x = torch.relu(layer(x))
+        if torch.is_autocast_enabled("cpu"):
+            with torch.autocast("cpu", enabled=False):
+                return self.layers[-1](x.float()).movedim(0, -2)
+        return self.layers[-1](x).movedim(0, -2)

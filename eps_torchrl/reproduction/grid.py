@@ -42,10 +42,11 @@ class Run:
 
 def plan(methods: Sequence[str] = METHODS, domains: Sequence[str] = ("d1", "d2", "d3", "d4"),
          lams: Sequence[float] = LAMS, seeds: Sequence[int] = (0, 1, 2), root: Path | None = None,
-         extra: Sequence[str] = (), eps_extra: Sequence[str] = ()) -> list[Run]:
+         extra: Sequence[str] = (), eps_extra: Sequence[str] = (), fit_extra: Sequence[str] = ()) -> list[Run]:
     """The runs of the grid, prerequisites first. ``extra`` overrides go to every run,
     ``eps_extra`` to the EPS runs only (learned, oracle, unbiased), e.g. ``preferences.bound=…``,
-    which the other recipes do not know."""
+    which the other recipes do not know, and ``fit_extra`` to the runs that fit ``u^_H`` (DRLHP,
+    learned and unbiased EPS), e.g. ``preferences.bf16=auto``."""
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise ValueError(f"methods {unknown} are not allowed; allowed: {list(METHODS)}")
@@ -66,20 +67,20 @@ def plan(methods: Sequence[str] = METHODS, domains: Sequence[str] = ("d1", "d2",
             if "expected" in methods:
                 runs.append(Run("expected", domain, seed, overrides=(*base, "world=human", "method=expected")))
             if "drlhp" in methods or "policy_shaping" in methods:
-                runs.append(Run("drlhp", domain, seed, overrides=tuple(base)))
+                runs.append(Run("drlhp", domain, seed, overrides=(*base, *fit_extra)))
             compare = [f"compare.sac_run={folder('sac')}"]
             needs = [name("sac")]
             if "expected" in methods:
                 compare.append(f"compare.expected_run={folder('expected')}")
                 needs.append(name("expected"))
-            for method, flags in (("eps", []), ("eps_oracle", ["oracle=true"])):
+            for method, flags in (("eps", list(fit_extra)), ("eps_oracle", ["oracle=true"])):
                 if method in methods:
                     for lam in lams:
                         runs.append(Run(method, domain, seed, float(lam), tuple(needs),
                                         (*base, f"lam={lam}", *flags, *compare, *eps_extra)))
             if "eps_unbiased" in methods:
                 runs.append(Run("eps_unbiased", domain, seed, 1.0, tuple(needs),
-                                (*base, "lam=1.0", "human=unbiased", *compare, *eps_extra)))
+                                (*base, "lam=1.0", "human=unbiased", *compare, *eps_extra, *fit_extra)))
             if "policy_shaping" in methods:
                 shaping_needs = [name("sac"), name("drlhp"), *[n for n in needs if n.startswith("expected")]]
                 runs.append(Run("policy_shaping", domain, seed, None, tuple(shaping_needs),

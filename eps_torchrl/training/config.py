@@ -125,6 +125,10 @@ class PreferenceConfig:
     # (u_norm <= r_A, as u_H = R_H - KL when R_H = r_A)
     bound: str = "auto"
     bound_steps: str = "nonterminal"  # the bound caps nonterminal transitions | all
+    # the u^_H and T^_A fits' hidden layers in bfloat16 autocast: off | on | auto (on where the CPU has
+    # bf16 instructions); output layers, losses, weights and optimisers stay fp32
+    # (benchmarks/bf16_fit_error.py)
+    bf16: str = "off"
 
 
 BOUND_CHOICES = ("auto", *BOUNDS)
@@ -370,6 +374,12 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
                               f"method={cfg.method!r} (it needs r_A in the reward, R_H = r_A); allowed: 'none'")
         if cfg.preferences.pessimism > 0 and cfg.preferences.members < 2:
             raise ConfigError("preferences.pessimism > 0 needs preferences.members >= 2")
+        if cfg.preferences.bf16 not in BF16_MODES:
+            raise ConfigError(f"preferences.bf16={cfg.preferences.bf16!r} is not allowed; "
+                              f"allowed: {list(BF16_MODES)}")
+        if cfg.preferences.bf16 != "off" and cfg.oracle:
+            raise ConfigError(f"preferences.bf16={cfg.preferences.bf16!r} is not allowed with oracle=true "
+                              "(the oracle fits nothing); allowed: preferences.bf16=off")
     try:
         torch.device(cfg.device)
     except RuntimeError as err:

@@ -17,15 +17,19 @@ from eps_torchrl.preferences.models import (
 
 def fit_dynamics(model: GaussianDynamics, transitions: TensorDictBase, steps: int = 1000,
                  batch_size: int = 256, lr: float = 1e-3, seed: int = 0,
-                 optimizer: torch.optim.Optimizer | None = None) -> list[float]:
-    """Minimises the NLL of ``s'`` over minibatches of flat transitions ``[M]``; returns losses."""
+                 optimizer: torch.optim.Optimizer | None = None, bf16: bool = False) -> list[float]:
+    """Minimises the NLL of ``s'`` over minibatches of flat transitions ``[M]``; returns losses.
+
+    ``bf16``: the forward in CPU bfloat16 autocast (the hidden layers' matmuls in bf16, the
+    output layer, the loss, the weights and Adam in fp32; faster only on CPUs with bf16 instructions)."""
     data = transitions.reshape(-1)
     opt = optimizer or torch.optim.Adam(model.parameters(), lr=lr)
     g = torch.Generator().manual_seed(seed)
     losses = []
     for _ in range(steps):
         idx = torch.randint(data.shape[0], (min(batch_size, data.shape[0]),), generator=g)
-        loss = model.nll(data[idx])
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            loss = model.nll(data[idx])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -64,8 +68,10 @@ def bradley_terry_pair_logits(reward: SurrogateReward, pairs: TensorDictBase) ->
 def fit_reward(reward: SurrogateReward, logits_fn: Callable[[TensorDictBase], torch.Tensor],
                pairs: TensorDictBase, labels: torch.Tensor, epochs: int = 50,
                batch_size: int = 64, lr: float = 3e-4, label_noise: float = 0.0,
-               seed: int = 0, weight_decay: float = 0.0) -> list[float]:
-    """Cross-entropy fit of ``reward`` to labelled pairs; ``logits_fn(pairs)`` picks the model."""
+               seed: int = 0, weight_decay: float = 0.0, bf16: bool = False) -> list[float]:
+    """Cross-entropy fit of ``reward`` to labelled pairs; ``logits_fn(pairs)`` picks the model.
+
+    ``bf16``: the forward in CPU bfloat16 autocast, as in :func:`fit_dynamics`."""
     opt = torch.optim.AdamW(reward.parameters(), lr=lr, weight_decay=weight_decay)
     g = torch.Generator().manual_seed(seed)
     n, losses = labels.shape[0], []
@@ -73,7 +79,8 @@ def fit_reward(reward: SurrogateReward, logits_fn: Callable[[TensorDictBase], to
         order = torch.randperm(n, generator=g)
         for start in range(0, n, batch_size):
             idx = order[start:start + batch_size]
-            loss = preference_loss(logits_fn(pairs[idx]), labels[idx], label_noise)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                loss = preference_loss(logits_fn(pairs[idx]), labels[idx], label_noise)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -32,9 +32,9 @@ from eps_torchrl.training.sac_update import METRIC_NAMES, SACUpdater
 from eps_torchrl.training.stacked_sac import LoneStackedUpdater
 
 # Keys that say how a run computes, not what it trains: a checkpoint resumes under another value
-# (the two SAC updaters are the same losses, and sac.bf16 the same losses at another precision;
-# checkpoints are the recipe's own either way).
-RESUME_FREE = {"sac": ("updater", "bf16")}
+# (the two SAC updaters are the same losses, and sac.bf16 and preferences.bf16 the same losses at
+# another precision; checkpoints are the recipe's own either way).
+RESUME_FREE = {"sac": ("updater", "bf16"), "preferences": ("bf16",)}
 
 
 class Hook(Protocol):

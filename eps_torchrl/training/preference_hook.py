@@ -66,6 +66,7 @@ class PreferenceSchedule:
     normalizer_samples: int = 4096
     model: str = "expectation"
     recent_frames: int = 0  # > 0: candidates come from the last this many frames only
+    fit_bf16: bool = False  # the u^_H and T^_A fits' forward in bf16 autocast (``fit.py``'s ``bf16``)
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -124,7 +125,7 @@ class PreferenceLearningHook:
             fresh = self.raw.sample(self.raw.batch_size * s.dynamics_steps)
             losses = fit_dynamics(self.dynamics, fresh, steps=s.dynamics_steps,
                                   batch_size=self.raw.batch_size, optimizer=self.dyn_opt,
-                                  seed=trainer.frames)
+                                  seed=trainer.frames, bf16=s.fit_bf16)
             metrics["prefs/dynamics_nll"] = losses[-1]
         if trainer.frames < self.next_query:
             return metrics
@@ -152,7 +153,7 @@ class PreferenceLearningHook:
         if s.model == "expectation":
             pairs = with_log_t_hat(self.dynamics, pairs)
         losses = fit_reward(self.reward, self.logits, pairs, labels, epochs=s.reward_epochs,
-                            lr=s.reward_lr, seed=frames)
+                            lr=s.reward_lr, seed=frames, bf16=s.fit_bf16)
         with torch.no_grad():
             self.last_accuracy = preference_accuracy(self.logits(pairs), labels)
         return {"prefs/reward_loss": losses[-1], "prefs/train_accuracy": self.last_accuracy}

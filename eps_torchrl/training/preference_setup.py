@@ -21,6 +21,7 @@ from eps_torchrl.training.config import resolved_bound
 from eps_torchrl.training.preference_hook import Labeler, PreferenceLearningHook, PreferenceSchedule
 from eps_torchrl.training.run import make_replay_buffer
 from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward, ensemble_mean
+from eps_torchrl.utils.cpu import resolve_bf16, warn_if_bf16_is_slow
 
 if TYPE_CHECKING:  # the raters import the driving features only when driving
     from eps_torchrl.humans.raters import RaterPanel
@@ -142,7 +143,9 @@ def build_preference_parts(cfg: DictConfig, layout: Layout | DrivingDomain,
         candidates=p.candidates, query_every=p.query_every, start_after=p.start_after,
         dynamics_steps=p.dynamics_steps, reward_epochs=p.reward_epochs, reward_lr=p.reward_lr,
         normalizer_samples=p.normalizer_samples, model=p.model, recent_frames=p.recent_frames,
+        fit_bf16=resolve_bf16(p.bf16),
     )
+    warn_if_bf16_is_slow(schedule.fit_bf16)
     if isinstance(layout, DrivingDomain):
         labeler = panel
     else:
@@ -159,7 +162,8 @@ def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout |
     extra: dict[str, Any] = {"lam": cfg.lam, "human": cfg.human.kind, "oracle": cfg.oracle,
                              "bound": parts.shaping.bound, "queries": len(hook.dataset),
                              "preference_accuracy": None, "preference_accuracy_her_scores": None,
-                             "measured_with": parts.human.name}
+                             "measured_with": parts.human.name,
+                             "preferences_bf16": hook.schedule.fit_bf16}
     if parts.shaping.bound != "none":
         extra["bound_steps"] = parts.shaping.bound_steps
     if len(hook.dataset):

@@ -68,7 +68,7 @@ def warn_if_bf16_is_slow(bf16: bool, stacklevel: int = 3) -> None:
     """Warns when bf16 autocast is asked for on a CPU without bf16 instructions, where it is slower."""
     if bf16 and not native_bf16():
         warnings.warn("bf16=True on a CPU without bf16 instructions (no amx_bf16 or avx512_bf16): "
-                      "the stacked update will be slower than in fp32 (2.58x for a SAC group in "
+                      "bf16 autocast will be slower than fp32 (a stacked SAC group took 2.58x in "
                       "benchmarks/results/cpu_without_bf16); bf16 'auto' avoids it", stacklevel=stacklevel)
 
 
