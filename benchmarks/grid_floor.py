@@ -23,20 +23,29 @@ from collections import Counter
 from pathlib import Path
 
 import torch
+from omegaconf import OmegaConf
 from sac_update import BATCH
 from stacked_sac_cost import ms_per_call, stacked_batches, stacked_updater
 
 from eps_torchrl.envs import make_navigation
-from eps_torchrl.reproduction.grid import METHODS, plan, tasks
+from eps_torchrl.reproduction.grid import METHODS, RECIPES, REPO, plan, tasks
 from eps_torchrl.training.config import CollectConfig, SACConfig
 from eps_torchrl.utils import keep_freed_memory
 from eps_torchrl.utils.cpu import cpu_record, resolve_bf16
 
 TRAINED = ("sac", "expected", "drlhp", "eps", "eps_oracle", "eps_unbiased")  # policy shaping trains nothing
-FRAMES = 30_000  # every trained recipe's default budget (configs/{sac,drlhp,eps_sac}.yaml)
 
 
-def updates_per_run(frames: int = FRAMES) -> int:
+def default_frames() -> int:
+    """The trained recipes' default budget, read from their configs (one budget for all)."""
+    budgets = {name: OmegaConf.load(REPO / "configs" / f"{name}.yaml").frames
+               for name in sorted({RECIPES[m] for m in TRAINED})}
+    if len(set(budgets.values())) != 1:
+        raise ValueError(f"the trained recipes' budgets differ ({budgets}); this floor assumes one")
+    return next(iter(budgets.values()))
+
+
+def updates_per_run(frames: int) -> int:
     """A run's SAC updates at the recipes' defaults: one per frame once ``init_random_frames`` are in."""
     collect, sac = CollectConfig(), SACConfig()
     batches = range(collect.frames_per_batch, frames + 1, collect.frames_per_batch)
@@ -78,7 +87,7 @@ def main() -> None:
     bf16 = resolve_bf16(args.bf16)
     arrangements = {name: group_sizes(args.domains, args.seeds, stack_domains)
                     for name, stack_domains in (("per_domain", False), ("stack_domains", True))}
-    per_run = updates_per_run()
+    per_run = updates_per_run(default_frames())
     ms: dict[int, list[float]] = {}
     with mp.get_context("spawn").Pool(args.cores) as pool:
         for _ in range(args.rounds):  # alternate the sizes so machine noise hits each alike
