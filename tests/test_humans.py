@@ -6,16 +6,11 @@ import math
 
 import pytest
 import torch
-from tensordict import TensorDict
+from helpers import rollout_pairs
 
 from eps_torchrl.envs import load_layout, make_navigation
 from eps_torchrl.humans import BeliefMotion, LabelerSettings, gaussian_kl, make_human
 from eps_torchrl.preferences.models import her_scores_accuracy
-
-
-def pairs_from_rollout(n_pairs: int = 32, k: int = 10, seed: int = 0) -> TensorDict:
-    env = make_navigation("d1", batch_size=2 * n_pairs, seed=seed)
-    return env.rollout(k, break_when_any_done=False).reshape(n_pairs, 2, k)
 
 
 def test_gaussian_kl_matches_torch_and_design_example() -> None:
@@ -83,7 +78,7 @@ def test_oracle_penalises_moving_near_the_pit_in_d1() -> None:
 
 def test_scores_are_reward_plus_belief_log_likelihood() -> None:
     h = make_human("d1")
-    pairs = pairs_from_rollout()
+    pairs = rollout_pairs(32, 10)
     log_t = h.belief.log_prob(pairs["observation"], pairs["action"], pairs["next", "observation"])
     expected = (pairs["next", "reward"].squeeze(-1) + log_t).sum(-1)
     assert torch.allclose(h.segment_scores(pairs), expected, atol=1e-4)
@@ -91,14 +86,14 @@ def test_scores_are_reward_plus_belief_log_likelihood() -> None:
 
 def test_deterministic_human_prefers_the_higher_score() -> None:
     h = make_human("d1", deterministic=True)
-    pairs = pairs_from_rollout()
+    pairs = rollout_pairs(32, 10)
     answers = h.label(pairs)
     assert torch.equal(answers["label"] == 1, answers["score"][:, 0] > answers["score"][:, 1])
 
 
 def test_stochastic_answers_follow_beta() -> None:
     h = make_human("d1", beta=0.05, seed=1)
-    pairs = pairs_from_rollout(n_pairs=256)
+    pairs = rollout_pairs(256, 10)
     p = h.preference_probability(pairs)
     rates = torch.stack([h.label(pairs)["label"] for _ in range(400)]).mean(0)
     assert (rates - p).abs().mean() < 0.035  # binomial noise alone gives about 0.02
@@ -106,7 +101,7 @@ def test_stochastic_answers_follow_beta() -> None:
 
 
 def test_mistakes_ties_skips_and_myopia() -> None:
-    pairs = pairs_from_rollout(n_pairs=200)
+    pairs = rollout_pairs(200, 10)
     clean = make_human("d1", deterministic=True).label(pairs)["label"]
     flipped = make_human("d1", deterministic=True, mistake_rate=1.0).label(pairs)["label"]
     assert torch.equal(flipped, 1 - clean)
@@ -123,7 +118,7 @@ def test_mistakes_ties_skips_and_myopia() -> None:
 
 
 def test_her_scores_accuracy_is_how_often_her_own_scores_predict_her_answers() -> None:
-    pairs = pairs_from_rollout(n_pairs=200)
+    pairs = rollout_pairs(200, 10)
     clean = make_human("d1", deterministic=True).label(pairs)
     assert her_scores_accuracy(clean) == 1.0
     always_wrong = make_human("d1", deterministic=True, mistake_rate=1.0).label(pairs)
@@ -159,7 +154,7 @@ def test_bad_human_arguments() -> None:
     with pytest.raises(ValueError, match=r"belief terrain \['lava'\] not in layout"):
         BeliefMotion(load_layout("d3"), terrain={"lava": {"noise": 1.0}})
     with pytest.raises(KeyError, match="segments lack key"):
-        make_human("d1").segment_scores(pairs_from_rollout().exclude("action"))
+        make_human("d1").segment_scores(rollout_pairs(32, 10).exclude("action"))
 
 
 def test_explicability_sums_her_score_over_each_masked_episode() -> None:

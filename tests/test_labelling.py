@@ -12,26 +12,20 @@ import threading
 import time
 import urllib.error
 import urllib.request
+from functools import partial
 from pathlib import Path
 
 import pytest
 import torch
+from helpers import load_recipe, rollout_pairs, tiny_config
 
 from eps_torchrl.labelling import LabelError, LabellingServer, LabelStore, WebLabeler, navigation_clips
 from eps_torchrl.preferences import PreferenceDataset
 
 
-def some_pairs(n: int = 4, k: int = 5, seed: int = 0):
-    from eps_torchrl.envs import make_navigation
-
-    env = make_navigation("d1", batch_size=2 * n, seed=seed)
-    torch.manual_seed(seed)  # the random actions
-    return env.rollout(k, break_when_any_done=False).reshape(n, 2, k)
-
-
 def filled_store(path: Path, n: int = 4, **kwargs) -> LabelStore:
     store = LabelStore(path, **kwargs)
-    pairs = some_pairs(n)
+    pairs = rollout_pairs(n)
     store.add_pairs(pairs, navigation_clips(pairs, 7))
     return store
 
@@ -60,7 +54,7 @@ def test_store_offers_each_pair_once_and_records_who_and_when(tmp_path: Path) ->
     dataset = store.to_dataset()
     assert dataset.annotators == ["alice", "bob"]
     assert dataset.labels[0] == 1.0 and math.isnan(dataset.labels[1]) and bool(dataset.skipped[1])
-    assert torch.equal(dataset.pairs["observation"][0], some_pairs()["observation"][0])
+    assert torch.equal(dataset.pairs["observation"][0], rollout_pairs()["observation"][0])
 
 
 def test_store_refuses_bad_answers_and_writes_nothing(tmp_path: Path) -> None:
@@ -87,8 +81,8 @@ def test_several_people_per_pair_when_asked(tmp_path: Path) -> None:
 
 def test_dataset_import_then_export_is_identical(tmp_path: Path) -> None:
     dataset = PreferenceDataset()
-    dataset.append(some_pairs(), torch.tensor([1.0, 0.0, 0.5, float("nan")]), "alice", when=100.0)
-    dataset.append(some_pairs(seed=1), torch.ones(4), "bob", when=torch.arange(4.0) + 200)
+    dataset.append(rollout_pairs(), torch.tensor([1.0, 0.0, 0.5, float("nan")]), "alice", when=100.0)
+    dataset.append(rollout_pairs(seed=1), torch.ones(4), "bob", when=torch.arange(4.0) + 200)
     store = LabelStore(tmp_path / "labels.sqlite")
     store.import_dataset(dataset, navigation_clips(dataset.pairs, 7))
     assert store.to_dataset().equals(dataset)
@@ -97,7 +91,7 @@ def test_dataset_import_then_export_is_identical(tmp_path: Path) -> None:
 
 def test_cli_import_export_round_trip_and_errors(tmp_path: Path) -> None:
     dataset = PreferenceDataset()
-    dataset.append(some_pairs(), torch.tensor([1.0, 0.0, 0.5, 1.0]), "alice", when=5.0)
+    dataset.append(rollout_pairs(), torch.tensor([1.0, 0.0, 0.5, 1.0]), "alice", when=5.0)
     dataset.save(tmp_path / "in.npz")
     cli = [sys.executable, "-m", "eps_torchrl.labelling"]
     db = tmp_path / "labels.sqlite"
@@ -251,7 +245,7 @@ def answer_like_a_person(info: Path, who: str, stop: threading.Event) -> None:
 
 @pytest.mark.parametrize("kind", ["web", pytest.param("web_async", marks=pytest.mark.slow)])  # async: slow
 def test_human_web_trains_on_answers_given_through_the_service(tmp_path: Path, kind: str) -> None:
-    from test_eps_recipe import config, eps
+    eps, config = load_recipe("eps_sac"), partial(tiny_config, "eps_sac")
 
     stop = threading.Event()
     person = threading.Thread(target=answer_like_a_person,
@@ -280,17 +274,17 @@ def test_web_labeler_times_out_and_collects_late_answers_next_round(tmp_path: Pa
     lines: list[str] = []
     labeler = WebLabeler(store, lambda p: navigation_clips(p, 7), wait=True, timeout_s=0.2,
                          poll_s=0.05, announce=lines.append)
-    first = labeler.answer(some_pairs(2))
+    first = labeler.answer(rollout_pairs(2))
     assert len(first) == 0 and "timeout: 0 of 2" in lines[-1]
     store.answer(1, "ann", "left")  # a late answer to round one
     threading.Timer(0.1, lambda: [store.answer(i, "ann", "right") for i in (2, 3, 4)]).start()
-    second = labeler.answer(some_pairs(2, seed=1))
+    second = labeler.answer(rollout_pairs(2, seed=1))
     assert len(second) == 4 and second.labels.tolist() == [1.0, 0.0, 0.0, 0.0]
     assert labeler.state_dict() == {"cursor": 4}
 
 
 def test_bad_web_settings_are_refused(tmp_path: Path) -> None:
-    from test_eps_recipe import config
+    config = partial(tiny_config, "eps_sac")
 
     from eps_torchrl.training.config import ConfigError, validate
 
@@ -303,7 +297,7 @@ def test_bad_web_settings_are_refused(tmp_path: Path) -> None:
 
 
 def test_a_web_run_resumes_on_a_new_token_and_keeps_its_answers(tmp_path: Path) -> None:
-    from test_eps_recipe import config, eps
+    eps, config = load_recipe("eps_sac"), partial(tiny_config, "eps_sac")
 
     from eps_torchrl.training.checkpoint import CheckpointError
 

@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import rollout_pairs
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.preferences import PreferenceDataError, PreferenceDataset, stack_pairs
 
 
 def some_pairs(n: int = 6, k: int = 5, seed: int = 0):
-    env = make_navigation("d2", batch_size=2 * n, seed=seed)
-    return env.rollout(k, break_when_any_done=False).reshape(n, 2, k)
+    return rollout_pairs(n, k, seed, domain="d2")
 
 
 def filled() -> PreferenceDataset:

@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+from helpers import filled_buffer
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -28,18 +29,6 @@ from eps_torchrl.preferences import (
 )
 from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward
 from eps_torchrl.transforms.reshaped_reward import SURROGATE
-
-
-def filled_buffer(frames: int = 2000, transform=None) -> TensorDictReplayBuffer:
-    env = make_navigation("d1", batch_size=8, seed=0, exploring_starts=0.5)
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10_000, ndim=2), batch_size=64,
-                                    transform=transform, prefetch=None)
-    collector = Collector(env, None, frames_per_batch=400, total_frames=frames,
-                          init_random_frames=frames)
-    for batch in collector:
-        buffer.extend(batch)
-    collector.shutdown()
-    return buffer
 
 
 def test_pairs_are_contiguous_slices_of_single_trajectories() -> None:
