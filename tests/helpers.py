@@ -27,10 +27,11 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 REPO = Path(__file__).resolve().parents[1]
 
 # ---------------------------------------------------------------------- tiny budgets
-# A SAC run of 400 frames on D1: 4 envs, 32x32 nets, evaluated and checkpointed every 200.
+# A SAC run of 400 frames on D1: 4 envs, 32x32 nets, evaluated and checkpointed every 200; one
+# torch thread, as conftest sets (a second one only costs at these sizes, and much when busy).
 TINY_SAC = ["frames=400", "collect.frames_per_batch=100", "collect.num_envs=4",
             "collect.init_random_frames=200", "sac.hidden=[32,32]", "sac.batch_size=32",
-            "sac.buffer_size=2000", "eval.episodes=8", "eval.every=200", "checkpoint_every=200"]
+            "sac.buffer_size=2000", "eval.episodes=8", "eval.every=200", "checkpoint_every=200", "threads=1"]
 # A preference run (EPS, DRLHP) of 600 frames: two rounds of 20 queries from frame 200.
 TINY_EPS = [*TINY_SAC[1:], "frames=600", "preferences.start_after=200", "preferences.query_every=200",
             "preferences.queries=40", "preferences.pairs_per_query=20", "preferences.candidates=40",
@@ -40,12 +41,12 @@ TINY_EPS = [*TINY_SAC[1:], "frames=600", "preferences.start_after=200", "prefere
 TINY_HIGHWAY = ["domain=highway", "frames=300", "collect.frames_per_batch=100", "collect.num_envs=2",
                 "collect.init_random_frames=100", "sac.hidden=[32,32]", "sac.batch_size=32",
                 "sac.buffer_size=2000", "eval.episodes=2", "eval.every=300", "checkpoint_every=100",
-                "logger=none"]
+                "logger=none", "threads=1"]
 HIGHWAY_PREFS = ["preferences.start_after=100", "preferences.query_every=100", "preferences.queries=30",
                  "preferences.pairs_per_query=10", "preferences.candidates=20", "preferences.segment_length=5",
                  "preferences.dynamics_steps=5", "preferences.reward_epochs=2"]
-# The reproduction grid's runs: the SAC budget (the grid adds its own method overrides).
-TINY_GRID = tuple(TINY_SAC)
+# The reproduction grid's runs: the SAC budget (the grid sets their threads itself).
+TINY_GRID = tuple(o for o in TINY_SAC if not o.startswith("threads="))
 
 # ---------------------------------------------------------------------- recipes
 TRAIN = {"sac": "train_sac", "eps_sac": "train_eps", "drlhp": "train_drlhp",

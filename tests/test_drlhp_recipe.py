@@ -7,9 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import REPO, load_recipe, shaped_sample
-from hydra import compose, initialize_config_dir
-from test_eps_recipe import TINY
+from helpers import load_recipe, shaped_sample, tiny_config
 
 from eps_torchrl.preferences import PreferenceDataset
 
@@ -17,8 +15,9 @@ drlhp = load_recipe("drlhp")
 
 
 def config(run_dir: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        return compose("drlhp", overrides=[*TINY, f"run_dir={run_dir}", *overrides])
+    return tiny_config("drlhp", run_dir, *overrides)
+
+
 
 
 def test_tiny_drlhp_run_learns_a_bradley_terry_ensemble_without_dynamics(tmp_path: Path) -> None:

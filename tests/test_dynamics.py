@@ -144,7 +144,8 @@ def test_bad_env_arguments() -> None:
     with pytest.raises(ValueError, match="batch_size=0 must be a positive integer"):
         make_navigation("d1", batch_size=0)
     env = make_navigation("d1", batch_size=2)
-    with pytest.raises(Exception):  # noqa: B017 - torchrl raises on a wrong batch shape
+    wrong = r"shape==env.batch_size, got torch.Size\(\[3\]\) and torch.Size\(\[2\]\)"  # torchrl's check
+    with pytest.raises(RuntimeError, match=wrong):
         env.step(TensorDict({"action": torch.zeros(3, 2)}, batch_size=[3]))
 
 

@@ -7,8 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import REPO, load_recipe, shaped_sample
-from hydra import compose, initialize_config_dir
+from helpers import load_recipe, shaped_sample, tiny_config
 
 from eps_torchrl.preferences import PreferenceDataset
 from eps_torchrl.training.checkpoint import CheckpointError, restore_replay_buffer
@@ -18,17 +17,10 @@ from eps_torchrl.training.trained import load_trained_preferences
 from eps_torchrl.transforms.reshaped_reward import SURROGATE
 
 eps = load_recipe("eps_sac")
-TINY = ["frames=600", "collect.frames_per_batch=100", "collect.num_envs=4",
-        "collect.init_random_frames=200", "sac.hidden=[32,32]", "sac.batch_size=32",
-        "sac.buffer_size=2000", "eval.episodes=8", "eval.every=200", "checkpoint_every=200",
-        "preferences.start_after=200", "preferences.query_every=200", "preferences.queries=40",
-        "preferences.pairs_per_query=20", "preferences.candidates=40", "preferences.segment_length=5",
-        "preferences.dynamics_steps=5", "preferences.reward_epochs=2", "logger=none"]
 
 
 def config(run_dir: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        return compose("eps_sac", overrides=[*TINY, f"run_dir={run_dir}", *overrides])
+    return tiny_config("eps_sac", run_dir, *overrides)
 
 
 def test_tiny_eps_run_writes_the_contract_and_its_preferences(tmp_path: Path) -> None:

@@ -14,9 +14,8 @@ import torch
 
 pytest.importorskip("highway_env")
 
-from helpers import REPO, load_recipe  # noqa: E402
+from helpers import HIGHWAY_PREFS, TINY_HIGHWAY, load_recipe, recipe_config  # noqa: E402
 from highway_env.envs.common.observation import KinematicObservation  # noqa: E402
-from hydra import compose, initialize_config_dir  # noqa: E402
 
 import eps_torchrl  # noqa: E402,F401  (registers the gym ids)
 from eps_torchrl.envs.highway import (  # noqa: E402
@@ -28,6 +27,8 @@ from eps_torchrl.envs.highway import (  # noqa: E402
 )
 from eps_torchrl.envs.highway.domain import DrivingDomain  # noqa: E402
 from eps_torchrl.envs.highway.torchrl_env import make_driving_env  # noqa: E402
+from eps_torchrl.evaluation.driving import test_marks as rater_marks  # noqa: E402  (renamed: not a test)
+from eps_torchrl.evaluation.rollouts import episode_metrics, load_trajectories, run_episodes  # noqa: E402
 from eps_torchrl.humans.raters import (  # noqa: E402
     RaterPanel,
     RaterProfile,
@@ -36,6 +37,7 @@ from eps_torchrl.humans.raters import (  # noqa: E402
     training_and_test_panels,
 )
 from eps_torchrl.preferences import PreferenceDataset  # noqa: E402
+from eps_torchrl.training.config import validate  # noqa: E402
 from eps_torchrl.training.sac_update import SACUpdater, make_discrete_sac_loss  # noqa: E402
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
@@ -249,18 +251,21 @@ def test_discrete_sac_update_and_its_target_entropy() -> None:
 
 
 # ---------------------------------------------------------------------- recipes
-TINY = ["domain=highway", "frames=300", "collect.frames_per_batch=100", "collect.num_envs=2",
-        "collect.init_random_frames=100", "sac.hidden=[32,32]", "sac.batch_size=32", "sac.buffer_size=2000",
-        "eval.episodes=2", "eval.every=300", "checkpoint_every=100", "logger=none"]
-PREFS = ["preferences.start_after=100", "preferences.query_every=100", "preferences.queries=30",
-         "preferences.pairs_per_query=10", "preferences.candidates=20", "preferences.segment_length=5",
-         "preferences.dynamics_steps=5", "preferences.reward_epochs=2"]
-
-
 def compose_recipe(name: str, run_dir: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        return compose(name, overrides=[*TINY, *(PREFS if name != "sac" else []), f"run_dir={run_dir}",
-                                         *overrides])
+    """A recipe's config at the driving domain's tiny budget (and its query schedule)."""
+    return recipe_config(name, run_dir, *TINY_HIGHWAY, *(HIGHWAY_PREFS if name != "sac" else []), *overrides)
+
+
+def crash_rate(episodes) -> float:
+    """The share of saved drives whose last unmasked step crashed."""
+    last = episodes["mask"].sum(1) - 1
+    return episodes["next", "crashed"][torch.arange(episodes.shape[0]), last].float().mean().item()
+
+
+def random_drives(env, horizon: int):
+    """Seeded uniform random meta-actions on the drives of ``env``: the baseline learning must beat."""
+    torch.manual_seed(0)
+    return run_episodes(env, None, horizon, deterministic=False)
 
 
 @pytest.mark.slow  # exact resume is also tested on the navigation recipes
@@ -271,6 +276,8 @@ def test_sac_on_highway_resumes_exactly(tmp_path: Path) -> None:
     sac.train_sac(compose_recipe("sac", half, "frames=200"))
     resumed = sac.train_sac(compose_recipe("sac", half, f"resume={half / 'checkpoints' / 'last.pt'}"))
     assert resumed["domain"] == "highway" and 0.0 <= resumed["failure_rate"] <= 1.0
+    saved = load_trajectories(half / "eval_trajectories.pt")  # the drives eval.json counts
+    assert resumed["failure_rate"] == pytest.approx(crash_rate(saved))
     for key in ("frames", "updates", "return_mean", "failure_rate"):
         assert resumed[key] == full[key], key
     assert (tmp_path / "full" / "drive.gif").read_bytes()[:6] in (b"GIF87a", b"GIF89a")
@@ -289,23 +296,50 @@ def test_a_clip_reaches_the_wandb_video_panel(tmp_path: Path) -> None:
     assert list(tmp_path.rglob("media/videos/eval/*.gif"))
 
 
+# Learning runs: 3,000 frames (the expected policy crashed in every test drive at 1,000 and in none at
+# 3,000), one evaluation and checkpoint, 10 test drives so a rate can fall below random's, one thread
+# (32-wide nets: a second thread made an update 20x slower on a busy two-core machine).
+LEARN = ["frames=3000", "eval.every=3000", "checkpoint_every=3000", "eval.episodes=10"]
+
+
 @pytest.mark.slow  # a learning-quality run
 def test_the_expected_policy_learns_on_the_dry_road_she_believes(tmp_path: Path) -> None:
-    result = load_recipe("sac").train_sac(compose_recipe("sac", tmp_path, "world=human", "method=expected"))
+    """On the dry road she believes, the policy she expects crashes less often than random driving there."""
+    sac = load_recipe("sac")
+    cfg = compose_recipe("sac", tmp_path, "world=human", "method=expected", *LEARN)
+    result = sac.train_sac(cfg)
     assert result["world"] == "human" and "failure_rate" in result["believed_world"]
-    assert (tmp_path / "expected_trajectories.pt").is_file()
+    believed = result["believed_world"]
+    expected = load_trajectories(tmp_path / "expected_trajectories.pt")
+    assert believed["failure_rate"] == pytest.approx(crash_rate(expected))
+    domain = validate(cfg)
+    dry = domain.make_env("dry", num_envs=cfg.eval.episodes, seed=cfg.eval.seed)  # the believed world's drives
+    random = episode_metrics(random_drives(dry, domain.horizon), dry.FAILURE_KEY)
+    assert believed["episodes"] == random["episodes"] == cfg.eval.episodes
+    assert believed["failure_rate"] < random["failure_rate"], (believed, random)
 
 
-@pytest.mark.slow  # a learning-quality run
-def test_eps_on_highway_learns_from_the_panel(tmp_path: Path) -> None:
+@pytest.mark.slow  # a 3,000-frame run
+def test_eps_on_highway_trains_on_the_panels_answers_and_reports_its_drives(tmp_path: Path) -> None:
+    """EPS trains on the training panel's answers; eval.json's rates are its saved drives'.
+
+    Not a learning check: at this budget the EPS policy drives as a constant IDLE would (every
+    drive crashes), and an untrained policy's marks (3.39) already beat both it (3.09) and random
+    driving (2.63); showing learning on the driving domain needs the benchmark's budget."""
     eps = load_recipe("eps_sac")
-    result = eps.train_eps(compose_recipe("eps_sac", tmp_path, "lam=2.0"))
+    cfg = compose_recipe("eps_sac", tmp_path, "lam=2.0", *LEARN)
+    result = eps.train_eps(cfg)
     assert json.loads((tmp_path / "eval.json").read_text()) == result
     assert result["queries"] == 30 and result["measured_with"] == "typical"
     assert result["bound"] == "none"  # auto: the raters' R_H is their own rating
+    # range only: its 1,000 held-out pairs and their answers are drawn at the end and not saved
     assert 0.0 <= result["preference_accuracy"] <= 1.0 and math.isfinite(result["explicability"])
     data = PreferenceDataset.load(tmp_path / "preferences.npz")
     assert all(name.startswith("train") for name in data.annotators)
+    domain = validate(cfg)
+    drives = load_trajectories(tmp_path / "eval_trajectories.pt")
+    assert result["failure_rate"] == pytest.approx(crash_rate(drives))
+    assert math.isfinite(rater_marks(domain, drives, seed=cfg.seed).mean().item())
 
 
 def test_highway_refuses_what_it_cannot_do(tmp_path: Path) -> None:

@@ -6,11 +6,11 @@ import json
 from pathlib import Path
 
 import pytest
-import test_drlhp_recipe
-import test_sac_recipe
-from helpers import REPO, load_recipe
-from hydra import compose, initialize_config_dir
+from helpers import load_recipe, run_recipe, tiny_config
 
+from eps_torchrl.evaluation.measures import win_rate
+from eps_torchrl.evaluation.rollouts import load_trajectories
+from eps_torchrl.humans import make_human
 from eps_torchrl.training.checkpoint import CheckpointError
 
 shaping = load_recipe("policy_shaping")
@@ -18,17 +18,17 @@ sac = load_recipe("sac")
 
 
 def config(run_dir: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        return compose("policy_shaping", overrides=[f"run_dir={run_dir}", "eval.episodes=8",
-                                                    *overrides])
+    return tiny_config("policy_shaping", run_dir, *overrides)
+
+
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("runs")
-    sac.train_sac(test_sac_recipe.config(root / "sac"))
-    test_drlhp_recipe.drlhp.train_drlhp(test_drlhp_recipe.config(root / "drlhp"))
-    sac.train_sac(test_sac_recipe.config(root / "sac_d2", "domain=d2"))
+    run_recipe("sac", tiny_config("sac", root / "sac"))
+    run_recipe("drlhp", tiny_config("drlhp", root / "drlhp"))
+    run_recipe("sac", tiny_config("sac", root / "sac_d2", "domain=d2"))
     return {"sac": root / "sac", "drlhp": root / "drlhp", "sac_d2": root / "sac_d2"}
 
 
@@ -40,6 +40,10 @@ def test_policy_shaping_evaluates_the_product_of_two_runs(tmp_path: Path, runs) 
     for key in ("return_mean", "success_rate", "explicability", "path_distance_to_sac"):
         assert key in result
     assert 0.0 <= result["win_rate_vs_sac"] <= 1.0  # against the SAC run it combines
+    her = make_human("d1", "default", seed=0)  # the recipe's human (human.kind, seed)
+    assert result["measured_with"] == her.name
+    mine, theirs = (load_trajectories(run / "eval_trajectories.pt") for run in (tmp_path, runs["sac"]))
+    assert result["win_rate_vs_sac"] == pytest.approx(win_rate(her, mine, theirs))  # the two saved files
     assert (tmp_path / "paths.png").is_file() and (tmp_path / "eval_trajectories.pt").is_file()
     again = shaping.train_policy_shaping(config(tmp_path / "again", f"sac_run={runs['sac']}",
                                                 f"drlhp_run={runs['drlhp']}"))

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import REPO, TINY_GRID
 
 from eps_torchrl.evaluation.measures import explicability
 from eps_torchrl.evaluation.rollouts import load_trajectories
@@ -30,11 +31,6 @@ from eps_torchrl.reproduction import (
     with_reference_explicability,
 )
 from eps_torchrl.training.checkpoint import load_checkpoint
-from tests.helpers import REPO
-
-TINY = ("frames=400", "collect.frames_per_batch=100", "collect.num_envs=4", "collect.init_random_frames=200",
-        "sac.hidden=[32,32]", "sac.batch_size=32", "sac.buffer_size=2000", "eval.episodes=8",
-        "eval.every=200", "checkpoint_every=200")
 
 
 def test_the_full_plan_lists_prerequisites_first_and_names_runs_uniquely() -> None:
@@ -238,7 +234,7 @@ def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:
 def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Path) -> None:
     methods = [m for m in METHODS if m not in ("eps_oracle", "eps_unbiased")]
     root = tmp_path / "runs"  # the layout of reproduce.py --out tmp_path
-    runs = plan(methods, ["d1"], [0.0, 1.0], [0], root=root, extra=TINY)
+    runs = plan(methods, ["d1"], [0.0, 1.0], [0], root=root, extra=TINY_GRID)
     assert [r.method for r in runs] == ["sac", "expected", "drlhp", "eps", "eps", "policy_shaping"]
     results = run_local(runs, root)
     assert set(results) == {r.name for r in runs}
@@ -384,7 +380,7 @@ def test_stack_domains_stacks_the_seed_groups_of_every_domain_as_one_task() -> N
 
 @pytest.mark.slow  # a group resumes in test_stacked.py
 def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path: Path) -> None:
-    short = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=(*TINY, "frames=200"))
+    short = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=(*TINY_GRID, "frames=200"))
     results = run_local(short, tmp_path, stack=True)
     assert set(results) == {r.name for r in short}
     for name in ("eps_d1_lam0_seed0", "eps_d1_lam1_seed0"):
@@ -395,7 +391,7 @@ def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path
     # As if stopped at 200 of 400 frames: the group resumes from its group checkpoint.
     for name in ("eps_d1_lam0_seed0", "eps_d1_lam1_seed0"):
         (tmp_path / name / "eval.json").unlink()
-    runs = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=TINY)
+    runs = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0], root=tmp_path, extra=TINY_GRID)
     results = run_local(runs, tmp_path, stack=True)
     for name in ("eps_d1_lam0_seed0", "eps_d1_lam1_seed0"):
         assert results[name]["frames"] == 400 and results[name]["stacked_group"]["members"] == 2
@@ -410,7 +406,7 @@ def test_a_stacked_tiny_grid_trains_each_sweep_as_one_group_and_resumes(tmp_path
 
 
 def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -> None:
-    runs = plan(["sac"], ["d1"], [1.0], [0, 1], root=tmp_path, extra=TINY)
+    runs = plan(["sac"], ["d1"], [1.0], [0, 1], root=tmp_path, extra=TINY_GRID)
     results = run_local(runs, tmp_path, stack_seeds=True, bf16="on")  # the mode reaches the group
     assert [results[f"sac_d1_seed{s}"]["seed"] for s in (0, 1)] == [0, 1]
     assert all(r["stacked_group"]["members"] == 2 and "explicability" in r for r in results.values())
@@ -428,7 +424,7 @@ def test_seed_stacking_trains_a_domains_sac_seeds_as_one_group(tmp_path: Path) -
 
 
 def test_a_tiny_grid_trains_a_domains_sweeps_of_every_seed_as_one_group(tmp_path: Path) -> None:
-    runs = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0, 1], root=tmp_path, extra=TINY)
+    runs = plan(["sac", "eps"], ["d1"], [0.0, 1.0], [0, 1], root=tmp_path, extra=TINY_GRID)
     results = run_local(runs, tmp_path, stack=True, stack_seeds=True, sweep_seeds=True)
     eps = {n: r for n, r in results.items() if n.startswith("eps")}
     assert sorted(eps) == [f"eps_d1_lam{lam}_seed{s}" for lam in (0, 1) for s in (0, 1)]
@@ -439,7 +435,7 @@ def test_a_tiny_grid_trains_a_domains_sweeps_of_every_seed_as_one_group(tmp_path
 
 
 def test_a_tiny_grid_trains_the_sac_seeds_of_two_domains_as_one_group(tmp_path: Path) -> None:
-    runs = plan(["sac"], ["d1", "d3"], [1.0], [0, 1], root=tmp_path, extra=TINY)
+    runs = plan(["sac"], ["d1", "d3"], [1.0], [0, 1], root=tmp_path, extra=TINY_GRID)
     results = run_local(runs, tmp_path, stack_seeds=True, stack_domains=True)
     assert sorted(results) == [f"sac_{d}_seed{s}" for d in ("d1", "d3") for s in (0, 1)]
     assert all(r["stacked_group"]["members"] == 4 for r in results.values())

@@ -10,8 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import REPO, load_recipe
-from hydra import compose, initialize_config_dir
+from helpers import REPO, TINY_SAC, load_recipe, recipe_config, tiny_config
 
 from eps_torchrl.envs.domains import load_layout
 from eps_torchrl.evaluation.measures import explicability, pit_clearance
@@ -21,20 +20,17 @@ from eps_torchrl.training.run import load_eval_trajectories
 from eps_torchrl.utils.cpu import usable_cores
 
 sac = load_recipe("sac")
-TINY = ["frames=400", "collect.frames_per_batch=100", "collect.num_envs=4",
-        "collect.init_random_frames=200", "sac.hidden=[32,32]", "sac.batch_size=32",
-        "sac.buffer_size=2000", "eval.episodes=8", "eval.every=200", "checkpoint_every=200"]
+TINY = TINY_SAC
 
 
 def config(run_dir: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        return compose("sac", overrides=[*TINY, f"run_dir={run_dir}", *overrides])
+    return tiny_config("sac", run_dir, *overrides)
 
 
 @pytest.mark.parametrize("logger", ["none", "csv", "wandb"])
 def test_tiny_run_writes_the_recipe_contract(tmp_path: Path, logger: str) -> None:
     run = tmp_path / logger
-    result = sac.train_sac(config(run, f"logger={logger}"))
+    result = sac.train_sac(config(run, f"logger={logger}", "threads=0"))
     saved = json.loads((run / "eval.json").read_text())
     assert saved == result
     for key in ("method", "domain", "seed", "frames", "return_mean", "return_std",
@@ -47,6 +43,13 @@ def test_tiny_run_writes_the_recipe_contract(tmp_path: Path, logger: str) -> Non
     assert saved["sac_updater"] == "stacked"  # auto, on a navigation domain
     episodes = load_eval_trajectories(run / "eval_trajectories.pt")
     assert episodes.batch_size == torch.Size([8, 50]) and "mask" in episodes.keys()
+    # the rates count the saved episodes by their flags at each one's last unmasked step
+    last, rows = episodes["mask"].sum(1) - 1, torch.arange(8)
+    for rate, flag in (("success_rate", "success"), ("failure_rate", "pit")):
+        assert saved[rate] == pytest.approx(episodes["next", flag][rows, last].float().mean().item()), rate
+    returns = (episodes["next", "reward"].squeeze(-1) * episodes["mask"]).sum(1)
+    assert saved["return_mean"] == pytest.approx(returns.mean().item())
+    assert saved["episode_length"] == pytest.approx((last + 1).float().mean().item())
     pit = load_layout("d1").pit
     assert saved["pit_clearance"] == pytest.approx(pit_clearance(episode_paths(episodes), pit))
     her = make_human("d1")  # scored as EPS runs are, so the table compares them without episodes
@@ -155,8 +158,7 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 def test_bad_input_fails_before_training(tmp_path: Path, args: list[str], message: str) -> None:
     """In this process (a CLI call per case cost 7 s of imports); the CLI's own handling of the
     same errors (one line on stderr, exit 2) is tested below and in the corrupt-checkpoint test."""
-    with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        cfg = compose("sac", overrides=[f"run_dir={tmp_path / 'run'}", "logger=none", *args])
+    cfg = recipe_config("sac", tmp_path / "run", "logger=none", *args)
     with pytest.raises(ValueError, match=re.escape(message)):
         sac.train_sac(cfg)
     assert not (tmp_path / "run" / "checkpoints").exists()

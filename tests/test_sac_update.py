@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import math
+from itertools import pairwise
+
 import pytest
 import torch
 from tensordict import TensorDict
 
 from eps_torchrl.envs import make_navigation
-from eps_torchrl.training import SACUpdater, make_sac_loss
+from eps_torchrl.training import METRIC_NAMES, SACUpdater, make_sac_loss
 
 
 def terminal_batch(n: int = 64, reward: float = 3.0) -> TensorDict:
@@ -52,10 +55,32 @@ def test_updates_move_the_acting_policy() -> None:
     assert not torch.allclose(policy(obs.clone())["loc"], loc0)
 
 
-def test_alpha_is_learned_towards_the_target_entropy() -> None:
-    updater, batch = make_updater(), terminal_batch()
-    alphas = [updater(batch)[3].item() for _ in range(50)]
-    assert alphas[-1] != alphas[0]
+def policy_entropy(loss, batch: TensorDict, samples: int = 64) -> float:
+    """The acting policy's mean ``-log_prob`` on the batch's observations (its entropy, sampled)."""
+    obs = TensorDict({"observation": batch["observation"]}, batch_size=batch.batch_size)
+    with torch.no_grad():
+        dist = loss.actor_network.get_dist(obs)
+        return -dist.log_prob(dist.sample((samples,))).mean().item()
+
+
+@pytest.mark.parametrize("target_entropy", [-10.0, 10.0])
+def test_alpha_is_learned_towards_the_target_entropy(target_entropy: float) -> None:
+    """Alpha falls while the policy's entropy is above the target and rises while below (SACLoss)."""
+    # -10 nats is far below, +10 far above, the entropy of any policy on the box [-1, 1]^2 (at most log 4).
+    torch.manual_seed(0)
+    spec = make_navigation("d1").action_spec_unbatched
+    loss = make_sac_loss(2, spec, hidden=(32, 32), obs_range=(0.0, 7.0), target_entropy=target_entropy)
+    assert float(loss.target_entropy) == target_entropy
+    updater, batch = SACUpdater(loss, lr=1e-3), terminal_batch()
+    gaps = [target_entropy - policy_entropy(loss, batch)]
+    alphas = [updater(batch)[METRIC_NAMES.index("alpha")].item() for _ in range(50)]
+    gaps.append(target_entropy - policy_entropy(loss, batch))
+    alphas.append(loss.log_alpha.exp().item())
+    assert alphas[0] == pytest.approx(1.0)  # alpha_init, before any step
+    assert all(abs(g) > 5.0 for g in gaps) and gaps[0] * gaps[1] > 0  # the gap kept its sign
+    direction = math.copysign(1.0, gaps[0])  # the gradient step on log_alpha is along target - entropy
+    assert (alphas[-1] - alphas[0]) * direction > 0.01, (gaps, alphas)
+    assert all((b - a) * direction > 0 for a, b in pairwise(alphas)), alphas  # every step, not only overall
 
 
 @pytest.mark.slow  # torch.compile takes most of it

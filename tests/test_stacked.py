@@ -11,8 +11,9 @@ from pathlib import Path
 
 import pytest
 import torch
+from helpers import REPO, load_recipe, tiny_config
+from helpers import TINY_EPS as TINY
 from tensordict import TensorDict
-from test_eps_recipe import TINY, config, eps  # the EPS recipe's tiny budget and config
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
@@ -22,10 +23,14 @@ from eps_torchrl.training.preference_run import build_preference_run
 from eps_torchrl.training.stacked_sac import LoneStackedUpdater, StackedSACError, StackedSACUpdater
 from eps_torchrl.utils import cpu as cpu_module
 from eps_torchrl.utils.cpu import native_bf16
-from tests.helpers import REPO, load_recipe
 
 sys.path.insert(0, str(REPO / "recipes"))  # stacked.py imports its sibling recipes, as run as a script
 stacked = load_recipe("stacked")
+eps = load_recipe("eps_sac")
+
+
+def config(run_dir: Path, *overrides: str):
+    return tiny_config("eps_sac", run_dir, *overrides)
 
 
 def updater(seed: int, hidden: tuple[int, ...] = (32, 32)) -> SACUpdater:
