@@ -76,8 +76,8 @@ def test_the_oracle_gives_a_transition_one_u_on_every_sample() -> None:
     layout = validate(cfg)
     parts = build_preference_parts(cfg, layout, task_weight=eps.TASK_WEIGHT)
     torch.manual_seed(0)
-    parts.buffer.extend(make_navigation(layout, batch_size=4, seed=0).rollout(30, break_when_any_done=False)
-                        .transpose(0, 1))
+    parts.buffer.extend(make_navigation(layout, batch_size=4, seed=0).rollout(30, break_when_any_done=False))
+    assert parts.buffer.storage.shape == (30, 4)  # [time, env], as a run stores it
     parts.shaping.refit(parts.hook.raw.sample(64))
     rewards = {}
     for seed in range(3):

@@ -42,7 +42,7 @@ def horizon_of(env: gym.Env) -> int:
 
 def never_ending_action(env_id: str, env: gym.Env) -> np.ndarray | int:
     """Navigation: speed -1 (decoded to 0) stands at the start; driving: braking from the first decision."""
-    # Standing, only the 0.05 noise a step moves her; braking early, the ego never reaches the lead car.
+    # Standing, only the 0.05 noise a step moves the agent; braking early, the ego never reaches the lead car.
     return SLOWER if is_driving(env_id) else np.array([-1.0, 0.0], dtype=np.float32)
 
 
