@@ -38,19 +38,27 @@ def test_tiny_eps_run_writes_the_contract_and_its_preferences(tmp_path: Path) ->
     assert (tmp_path / "paths.png").is_file()
 
 
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> dict[str, tuple[Path, dict]]:
+    """A learned and an oracle EPS run of 400 frames, trained once for the tests that only read them."""
+    root = tmp_path_factory.mktemp("eps400")
+    return {name: (root / name, eps.train_eps(config(root / name, "frames=400", *extra)))
+            for name, extra in (("learned", ()), ("oracle", ("oracle=true",)))}
+
+
 def test_unbiased_human_and_labeler_settings_from_the_command_line(tmp_path: Path) -> None:
     result = eps.train_eps(config(tmp_path, "human=unbiased", "human.mistake_rate=0.2", "frames=400"))
     assert result["human"] == "unbiased" and result["queries"] == 40
 
 
-def test_preferences_bf16_fits_in_bf16_and_a_checkpoint_resumes_either_way(tmp_path: Path) -> None:
+def test_preferences_bf16_fits_in_bf16_and_a_checkpoint_resumes_either_way(tmp_path: Path, finished) -> None:
     bf16 = eps.train_eps(config(tmp_path / "bf16", "frames=400", "preferences.bf16=on"))
     assert bf16["preferences_bf16"] is True and bf16["queries"] == 40
     assert 0.0 <= bf16["preference_accuracy"] <= 1.0
-    fp32 = eps.train_eps(config(tmp_path / "fp32", "frames=400"))
+    fp32_dir, fp32 = finished["learned"]
     assert fp32["preferences_bf16"] is False
-    hooks = {name: torch.load(tmp_path / name / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
-             for name in ("bf16", "fp32")}
+    hooks = {name: torch.load(run / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
+             for name, run in (("bf16", tmp_path / "bf16"), ("fp32", fp32_dir))}
     weights = [next(v for k, v in hooks[name]["reward"].items() if k.endswith("weight"))
                for name in ("bf16", "fp32")]
     assert weights[0].shape == weights[1].shape and not torch.equal(*weights)  # bf16 reached the fit
@@ -60,11 +68,11 @@ def test_preferences_bf16_fits_in_bf16_and_a_checkpoint_resumes_either_way(tmp_p
     assert resumed["preferences_bf16"] is False and resumed["frames"] == 600
 
 
-def test_oracle_mode_learns_nothing_and_reports_no_accuracy(tmp_path: Path) -> None:
-    result = eps.train_eps(config(tmp_path, "oracle=true", "frames=400"))
+def test_oracle_mode_learns_nothing_and_reports_no_accuracy(finished) -> None:
+    run, result = finished["oracle"]
     assert result["oracle"] is True and result["queries"] == 0
     assert result["preference_accuracy"] is None and result["preference_accuracy_her_scores"] is None
-    assert not (tmp_path / "preferences.npz").exists()
+    assert not (run / "preferences.npz").exists()
 
 
 def test_the_oracle_gives_a_transition_one_u_on_every_sample() -> None:
@@ -93,19 +101,18 @@ def test_the_oracle_gives_a_transition_one_u_on_every_sample() -> None:
     assert (data[SURROGATE] - exact).abs().max() < 1.0  # 1,024 draws: near the exact value
 
 
-def test_a_finished_run_rebuilds_its_learned_preference_model(tmp_path: Path) -> None:
-    eps.train_eps(config(tmp_path / "learned", "frames=400"))
-    trained = load_trained_preferences(tmp_path / "learned")
-    saved = torch.load(tmp_path / "learned" / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
+def test_a_finished_run_rebuilds_its_learned_preference_model(tmp_path: Path, finished) -> None:
+    learned, oracle = finished["learned"][0], finished["oracle"][0]
+    trained = load_trained_preferences(learned)
+    saved = torch.load(learned / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
     for key, value in saved["reward"].items():
         assert torch.equal(trained.hook.reward.state_dict()[key], value), key
-    pairs, labels = PreferenceDataset.load(tmp_path / "learned" / "preferences.npz").trainable()
+    pairs, labels = PreferenceDataset.load(learned / "preferences.npz").trainable()
     with torch.no_grad():
         logits = trained.hook.logits(pairs)
     assert logits.shape[0] == labels.shape[0] and torch.isfinite(logits).all()
-    eps.train_eps(config(tmp_path / "oracle", "oracle=true", "frames=400"))
     with pytest.raises(CheckpointError, match="learned no preference model"):
-        load_trained_preferences(tmp_path / "oracle")
+        load_trained_preferences(oracle)
     with pytest.raises(CheckpointError, match="no checkpoint at"):
         load_trained_preferences(tmp_path / "missing")
 
