@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import pytest
 import torch
@@ -33,7 +34,9 @@ from eps_torchrl.transforms.reshaped_reward import SURROGATE
 
 def test_pairs_are_contiguous_slices_of_single_trajectories() -> None:
     torch.manual_seed(0)
-    pairs = sample_pairs(segment_buffer(filled_buffer(), 6), 50)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # sampling pairs warns of nothing (it once did on every call)
+        pairs = sample_pairs(segment_buffer(filled_buffer(), 6), 50)
     assert pairs.shape == torch.Size([50, 2, 6])
     ids = pairs["collector", "traj_ids"]
     assert (ids == ids[..., :1]).all()
@@ -103,6 +106,9 @@ def test_reshaped_reward_is_made_at_sample_time_from_u_stored_on_insert() -> Non
     assert torch.allclose(again["next", "reward"], again["next", "task_reward"] + 2.0 * u.unsqueeze(-1),
                           atol=1e-5)
     assert not torch.allclose(again["next", "reward"], sample["next", "reward"])
+    # A shaped sample's ("next", "reward") is r~: refitting on it would take r~ for r_A.
+    with pytest.raises(ValueError, match=r"refit got a shaped sample .* allowed: a raw sample"):
+        shaping.refit(again)
     # New transitions get the new u on insert; a surrogate is called once per transition, not per sample.
     calls = []
 

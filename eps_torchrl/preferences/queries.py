@@ -22,8 +22,9 @@ def segment_buffer(buffer: ReplayBuffer, segment_length: int) -> TensorDictRepla
     if segment_length < 1:
         raise ValueError(f"segment_length={segment_length} must be >= 1")
     sampler = SliceSampler(slice_len=segment_length, traj_key=TRAJ_KEY, strict_length=True)
-    return TensorDictReplayBuffer(storage=buffer.storage, sampler=sampler,
-                                  batch_size=2 * segment_length)
+    # No default batch size: sample_pairs always says how many, and a default that differed from it
+    # made TorchRL warn on every call.
+    return TensorDictReplayBuffer(storage=buffer.storage, sampler=sampler)
 
 
 def recent_segment_buffer(frames: int, segment_length: int) -> TensorDictReplayBuffer:
@@ -32,8 +33,7 @@ def recent_segment_buffer(frames: int, segment_length: int) -> TensorDictReplayB
     if frames < 1:
         raise ValueError(f"frames={frames} must be >= 1")
     sampler = SliceSampler(slice_len=segment_length, traj_key=TRAJ_KEY, strict_length=True)
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(frames, ndim=2), sampler=sampler,
-                                  batch_size=2 * segment_length)
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(frames, ndim=2), sampler=sampler)
 
 
 def sample_pairs(segments: TensorDictReplayBuffer, n_pairs: int) -> TensorDictBase:

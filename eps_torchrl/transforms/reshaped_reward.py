@@ -187,7 +187,16 @@ class ReshapedReward(Transform):
 
     @torch.no_grad()
     def refit(self, sample: TensorDictBase) -> None:
-        """Refits the normaliser on a sample of buffer state-actions (raw, untransformed)."""
+        """Refits the normaliser on a sample of buffer state-actions (raw, untransformed).
+
+        Raises:
+            ValueError: the sample went through this transform (it carries
+                ``("next", "task_reward")``), so its ``("next", "reward")`` is ``r~``, not ``r_A``.
+        """
+        if TASK_REWARD in sample.keys(include_nested=True):
+            raise ValueError("refit got a shaped sample (it carries ('next', 'task_reward'), so its "
+                             "('next', 'reward') is r~, not r_A); allowed: a raw sample of the storage, e.g. "
+                             "TensorDictReplayBuffer(storage=buffer.storage).sample(n)")
         u = self.raw_u(sample)
         self.normalizer.fit(u, sample.get(REWARD).reshape(u.shape), sample.get(TERMINATED, None))
 
