@@ -75,3 +75,24 @@ def test_layout_file_errors(tmp_path) -> None:
     bad.write_text("size: [\n")
     with pytest.raises(LayoutError, match="not valid yaml"):
         load_layout(bad)
+
+
+def test_every_terrain_is_drawn_in_a_colour_of_its_own() -> None:
+    """A user's own terrain names get a colour, not the floor's white (ice and sand keep theirs)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_hex
+
+    from eps_torchrl.evaluation.plots import draw_domain, terrain_colours
+
+    layout = Layout.from_dict({
+        "name": "mine", "size": 6, "start": [1, 1], "goal": {"x": [4, 4], "y": [4, 4]},
+        "terrain": [{"name": "mud", "x": [2, 2], "y": [1, 4]}, {"name": "grass", "x": [3, 3], "y": [1, 2]},
+                    {"name": "ice", "x": [3, 3], "y": [3, 3]}]})
+    colours = terrain_colours(layout)
+    assert colours["floor"] == "white" and colours["ice"] == "#9fd3f0"
+    assert len({colours["floor"], colours["mud"], colours["grass"], colours["ice"]}) == 4
+    fig, ax = plt.subplots()
+    draw_domain(layout, ax)
+    faces = {tuple(p.get_xy()): to_hex(p.get_facecolor()) for p in ax.patches}
+    plt.close(fig)
+    assert faces[(2, 3)] == colours["mud"] and faces[(3, 1)] == colours["grass"] and faces[(1, 2)] == "#ffffff"

@@ -19,17 +19,30 @@ TERRAIN_COLOURS = {"ice": "#9fd3f0", "sand": "#f2dc8d"}
 KIND_COLOURS = {WALL: "#4a4a4a", PIT: "#8b5a2b", GOAL: "#3cb043"}
 
 
+def terrain_colours(layout: Layout) -> dict[str, str]:
+    """A colour per terrain name of the layout: ice blue, sand yellow, the floor white, and any
+    other terrain (a user's own) its own pastel, so no patch is drawn as plain floor."""
+    colours = {layout.floor.name: "white", **TERRAIN_COLOURS}
+    palette = plt.get_cmap("Set2").colors
+    others = [t.name for t in layout.terrain if t.name not in colours]
+    for i, name in enumerate(dict.fromkeys(others)):
+        colours[name] = matplotlib.colors.to_hex(palette[i % len(palette)])
+    return colours
+
+
 def draw_domain(layout: Layout, ax: Axes) -> Axes:
-    """Draws walls (dark grey), pit (brown), goal (green), ice (blue) and sand (yellow)."""
+    """Draws walls (dark grey), pit (brown), goal (green), ice (blue), sand (yellow) and any other
+    terrain in a colour of its own (:func:`terrain_colours`)."""
     cells = layout.cell_grid()
     names = layout.terrain_name_grid()
+    palette = terrain_colours(layout)
     sand_factor = {t.name: t.speed_factor for t in layout.terrain}
     for x in range(layout.size):
         for y in range(layout.size):
             kind = int(cells[x, y])
             colour = KIND_COLOURS.get(kind)
             if colour is None:
-                colour = TERRAIN_COLOURS.get(names[x][y], "white")
+                colour = palette[names[x][y]]
                 if names[x][y] == "sand" and sand_factor.get("sand", 0.0) >= 0.5:
                     colour = "#d9b54a"  # navigable sand is drawn darker, as in the appendix
             ax.add_patch(Rectangle((x, y), 1, 1, facecolor=colour, edgecolor="#d0d0d0", lw=0.5))
