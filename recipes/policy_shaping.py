@@ -22,6 +22,7 @@ from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
 from eps_torchrl.humans import make_human
 from eps_torchrl.modules import PolicyShaping
 from eps_torchrl.training.config import register_schema
+from eps_torchrl.training.preference_setup import belief_of
 from eps_torchrl.training.run import eval_env_factory, prepare_run, run_cli, write_results
 from eps_torchrl.training.trained import load_trained_actor
 
@@ -38,7 +39,7 @@ def train_policy_shaping(cfg: DictConfig) -> dict:
     env = eval_env_factory(cfg, layout)(cfg.eval.seed, cfg.eval.episodes)
     policy = PolicyShaping(actor_a, actor_h, env.action_spec_unbatched)
     episodes = run_episodes(env, policy, layout.horizon)
-    human = make_human(layout, cfg.human.kind, seed=cfg.seed)
+    human = make_human(layout, cfg.human.kind, seed=cfg.seed, belief=belief_of(cfg))
     extra = {"frames": 0, "updates": 0, "wall_seconds": round(time.perf_counter() - start, 2),
              "sac_run": str(cfg.sac_run), "drlhp_run": str(cfg.drlhp_run), "human": cfg.human.kind,
              "measured_with": human.name}

@@ -211,3 +211,21 @@ def test_the_automatic_bound_is_on_where_r_h_is_r_a(tmp_path: Path, overrides: t
     """``preferences.bound=auto`` (the default) caps learned EPS labelled by a synthetic human of a
     navigation domain (footnote 1: ``R_H = r_A``); not the oracle, nor people; a chosen value stays."""
     assert resolved_bound(config(tmp_path, *overrides)) == bound
+
+
+def test_eps_on_a_layout_of_your_own_with_her_belief_from_the_config(tmp_path: Path) -> None:
+    """A layout the package does not ship runs EPS with human.belief given in the config; without
+    it the run is refused before training, naming what to pass."""
+    layout = {"name": "mine", "size": 6, "start": [1, 1], "goal": {"x": [4, 4], "y": [4, 4]},
+              "terrain": [{"name": "mud", "x": [2, 3], "y": [1, 4]}]}
+    with pytest.raises(ValueError, match="no default human for domain 'mine'; allowed: pass her belief"):
+        eps.train_eps(tiny_config("eps_sac", tmp_path / "none", "frames=400", domain=layout))
+    assert not (tmp_path / "none" / "checkpoints").exists()
+    result = eps.train_eps(tiny_config("eps_sac", tmp_path / "mud", "frames=400",
+                                       "human.belief={terrain: {mud: {speed_factor: 0.1, noise: 0.2}}}",
+                                       domain=layout))
+    assert result["domain"] == "mine" and result["measured_with"] == "mine-default" and result["queries"] == 40
+    last = tmp_path / "mud" / "checkpoints" / "last.pt"
+    with pytest.raises(CheckpointError, match=r"checkpoint has human.belief=.* but this run has human.belief="):
+        eps.train_eps(tiny_config("eps_sac", tmp_path / "mud", "frames=600", f"resume={last}",
+                                  "human.belief={terrain: {mud: {noise: 0.5}}}", domain=layout))

@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+import yaml
 from helpers import rollout_pairs
 
 from eps_torchrl.envs import load_layout, make_navigation
@@ -169,3 +170,32 @@ def test_explicability_sums_her_score_over_each_masked_episode() -> None:
     expected = torch.stack([per_step[i][mask[i]].sum() for i in range(6)]).mean()
     assert out["explicability"] == pytest.approx(expected.item(), rel=1e-5)
     assert out["belief_log_likelihood_per_step"] < 5.0
+
+
+MUD = {"name": "mine", "size": 6, "start": [1, 1], "goal": {"x": [4, 4], "y": [4, 4]},
+       "terrain": [{"name": "mud", "x": [2, 3], "y": [1, 4]}]}
+
+
+def test_a_human_of_your_own_from_a_belief_mapping_or_file(tmp_path) -> None:
+    """make_human(belief=...) gives a layout the package ships no belief for a biased human."""
+    with pytest.raises(ValueError, match=r"no default human for domain 'mine'; allowed: pass her belief"):
+        make_human(MUD)
+    spec = {"terrain": {"mud": {"speed_factor": 0.1, "noise": 0.2}}}
+    pos, act = torch.tensor([[2.5, 2.5], [1.5, 1.5]]), torch.tensor([[1.0, 0.0]] * 2)
+    her = make_human(MUD, belief=spec)
+    mean, std = her.belief(pos, act)
+    true_mean, _ = her.world.motion(pos, act)
+    assert torch.allclose(mean[0] - pos[0], 0.1 * (true_mean[0] - pos[0])) and std[0, 0] == pytest.approx(0.2)
+    assert torch.equal(mean[1], true_mean[1])  # the floor as it is
+    path = tmp_path / "her.yaml"
+    path.write_text(yaml.safe_dump({"belief": spec}))  # the shipped files' shape
+    from_file = make_human(MUD, belief=path)
+    assert torch.equal(from_file.belief(pos, act)[1], std)
+    with pytest.raises(ValueError, match=r"belief has unknown key\(s\) \['slippery'\]"):
+        make_human(MUD, belief={"slippery": 1})
+    with pytest.raises(ValueError, match=r"belief='nowhere.yaml' is not a file"):
+        make_human(MUD, belief="nowhere.yaml")
+    with pytest.raises(ValueError, match="belief=... is not allowed with human='unbiased'"):
+        make_human(MUD, "unbiased", belief=spec)
+    with pytest.raises(ValueError, match=r"belief terrain \['lava'\] not in layout"):
+        make_human(MUD, belief={"terrain": {"lava": {"noise": 1.0}}})

@@ -105,20 +105,57 @@ def make_belief(layout: Layout, spec: Mapping[str, Any] | None) -> MotionModel:
                         pit_fear_length=float(fear.get("length", 1.0)))
 
 
-def make_human(domain: str | Layout, human: str = "default", seed: int = 0,
-               **labeler: Any) -> SyntheticHuman:
-    """The domain's default human (belief in ``configs/belief/<domain>.yaml``) or ``"unbiased"``.
+def load_belief(belief: Mapping[str, Any] | str | Path) -> Mapping[str, Any]:
+    """A belief spec from a mapping (``terrain``, ``pit_fear``; bare or under ``belief:``) or
+    from a yaml file holding one, as ``configs/belief/<domain>.yaml`` does."""
+    if isinstance(belief, (str, Path)):
+        path = Path(belief)
+        if not path.is_file():
+            raise ValueError(f"belief={str(belief)!r} is not a file; allowed: a mapping with 'terrain' "
+                             "and/or 'pit_fear', or a yaml file holding one")
+        belief = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(belief, Mapping):
+        raise ValueError(f"belief={belief!r} is not allowed; allowed: a mapping with 'terrain' and/or "
+                         "'pit_fear', or a yaml file holding one")
+    spec = dict(belief.get("belief", belief) or {})
+    unknown = sorted(set(spec) - {"terrain", "pit_fear"})
+    if unknown:
+        raise ValueError(f"belief has unknown key(s) {unknown}; allowed: ['pit_fear', 'terrain']")
+    return spec
 
-    Keyword arguments are her labeler settings, e.g. ``beta=2.0, mistake_rate=0.1``.
+
+def make_human(domain: str | Layout, human: str = "default", seed: int = 0,
+               belief: Mapping[str, Any] | str | Path | None = None, **labeler: Any) -> SyntheticHuman:
+    """The domain's default human, ``"unbiased"`` (``T_H = T_A``), or a biased human of your own.
+
+    Args:
+        domain: a shipped name, a layout file or mapping, or a :class:`Layout`.
+        human: ``"default"`` (her belief from ``belief``, else the shipped
+            ``configs/belief/<domain>.yaml``) or ``"unbiased"``.
+        seed: seed of her answers.
+        belief: her believed dynamics for ``human="default"``: a mapping such as
+            ``{"terrain": {"ice": {"noise": 0.6}}, "pit_fear": {"amplitude": 0.5, "length": 1.0}}``
+            or a yaml file holding one; needed for a layout that ships no belief.
+        **labeler: her labeler settings, e.g. ``beta=2.0, mistake_rate=0.1``.
+
+    Examples:
+        >>> her = make_human(my_layout, belief={"terrain": {"mud": {"speed_factor": 0.1}}})
     """
     layout = load_layout(domain)
     if human == "unbiased":
-        cfg: dict[str, Any] = {"belief": None}
+        if belief is not None:
+            raise ValueError("belief=... is not allowed with human='unbiased' (her belief is the agent's "
+                             "true motion); allowed: human='default'")
+        spec: Mapping[str, Any] | None = None
     elif human == "default":
-        path = belief_dir() / f"{layout.name}.yaml"
-        if not path.is_file():
-            raise ValueError(f"no default human for domain {layout.name!r}; write {path}")
-        cfg = yaml.safe_load(path.read_text())
+        if belief is None:
+            path = belief_dir() / f"{layout.name}.yaml"
+            if not path.is_file():
+                raise ValueError(f"no default human for domain {layout.name!r}; allowed: pass her belief "
+                                 "(make_human(..., belief={'terrain': ..., 'pit_fear': ...}), or human.belief= "
+                                 "in a recipe) or human='unbiased'")
+            belief = path
+        spec = load_belief(belief)
     else:
         raise ValueError(f"human={human!r} is not allowed; allowed: 'default', 'unbiased'")
     allowed = {f.name for f in fields(LabelerSettings)}
@@ -126,5 +163,5 @@ def make_human(domain: str | Layout, human: str = "default", seed: int = 0,
     unknown = sorted(set(settings) - allowed)
     if unknown:
         raise ValueError(f"unknown labeler setting(s) {unknown}; allowed: {sorted(allowed)}")
-    return SyntheticHuman(layout, make_belief(layout, cfg.get("belief")), LabelerSettings(**settings),
+    return SyntheticHuman(layout, make_belief(layout, spec), LabelerSettings(**settings),
                           name=f"{layout.name}-{human}", seed=seed)

@@ -197,6 +197,9 @@ class HumanConfig:
     skip_threshold: Any = None
     myopic_discount: float = 1.0
     deterministic: bool = False
+    # default only: her belief T_H as a mapping ({terrain: ..., pit_fear: ...}) or a yaml file holding
+    # one; null: the domain's shipped configs/belief/<domain>.yaml (a layout of your own needs this)
+    belief: Any = None
     web: WebConfig = field(default_factory=WebConfig)
 
 
@@ -350,7 +353,7 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
             raise ConfigError(f"preferences.model={cfg.preferences.model!r} is not allowed; "
                               "allowed: ['expectation', 'bradley_terry']")
         try:
-            LabelerSettings(**{k: v for k, v in cfg.human.items() if k not in ("kind", "web")})
+            LabelerSettings(**{k: v for k, v in cfg.human.items() if k not in ("kind", "web", "belief")})
         except ValueError as err:
             raise ConfigError(f"human.{err}") from err
         if cfg.preferences.selector == "disagreement" and cfg.preferences.members < 2:

@@ -58,7 +58,13 @@ ORACLE_DRAWS = 1024
 
 
 def labeler_settings(cfg: DictConfig) -> dict[str, Any]:
-    return {k: v for k, v in cfg.human.items() if k not in ("kind", "web")}
+    return {k: v for k, v in cfg.human.items() if k not in ("kind", "web", "belief")}
+
+
+def belief_of(cfg: DictConfig) -> Any:
+    """``human.belief`` as plain data (a mapping or a path), or None for the domain's shipped one."""
+    belief = cfg.human.get("belief")
+    return OmegaConf.to_container(belief, resolve=True) if isinstance(belief, DictConfig) else belief
 
 
 def measuring_kind(cfg: DictConfig) -> str:
@@ -127,7 +133,8 @@ def build_preference_parts(cfg: DictConfig, layout: Layout | DrivingDomain,
         belief = "true" if cfg.human.kind == "unbiased" else "dry"
         human = SyntheticRater(typical_rater([r.profile for r in panel.raters], belief), horizon=layout.horizon)
     else:
-        human = make_human(layout, measuring_kind(cfg), seed=cfg.seed, **labeler_settings(cfg))
+        human = make_human(layout, measuring_kind(cfg), seed=cfg.seed, belief=belief_of(cfg),
+                           **labeler_settings(cfg))
     dynamics = reward = None
     if cfg.oracle:  # the exact u_H: nothing to learn; computed once per transition, so many draws
         surrogate = lambda obs, act: human.oracle_surrogate(obs, act, samples=ORACLE_DRAWS)  # noqa: E731
@@ -174,7 +181,8 @@ def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout |
         if isinstance(layout, DrivingDomain):  # the same panel, answering afresh
             her = driving_panel(cfg, layout, seed_offset=10_000)
         else:
-            her = make_human(layout, measuring_kind(cfg), seed=cfg.seed + 10_000, **labeler_settings(cfg))
+            her = make_human(layout, measuring_kind(cfg), seed=cfg.seed + 10_000, belief=belief_of(cfg),
+                             **labeler_settings(cfg))
         answers = her.label(held_out)
         keep = ~answers["skipped"]
         with torch.no_grad():
@@ -189,4 +197,4 @@ def preference_results(parts: PreferenceParts, cfg: DictConfig, layout: Layout |
 PREFERENCE_RESUME_KEYS = ("method", "domain", "seed", "lam", "oracle", "sac", "collect", "preferences",
                           "human.kind", "human.beta", "human.mistake_rate", "human.equal_margin",
                           "human.skip_threshold", "human.myopic_discount", "human.deterministic",
-                          "human.web.db")
+                          "human.belief", "human.web.db")
