@@ -31,7 +31,8 @@ def critic_error(run: Path, samples: int, draws: int = 32) -> dict[str, float]:
     cfg = state["config"]
     domain = cfg["domain"]["name"]
     spec = make_navigation(domain).action_spec_unbatched
-    updater = SACUpdater(make_sac_loss(2, spec, hidden=tuple(cfg["sac"]["hidden"])))
+    # obs_range: any; the checkpoint loaded below sets the run's own input scaling
+    updater = SACUpdater(make_sac_loss(2, spec, hidden=tuple(cfg["sac"]["hidden"]), obs_range=(-1.0, 1.0)))
     updater.load_state_dict(state["updater"])  # the run's weights and its observation scaling
     stacked = StackedSACUpdater([updater])
     torch.manual_seed(0)

@@ -42,7 +42,7 @@ def measure(arm: str, updates: int, members: int, warmup: int = 20) -> dict[str,
         update = stacked_updater(members, 256, spec, bf16=True, fused=True)
         batches = stacked_batches(members, warmup + updates)
     else:
-        update = SACUpdater(make_sac_loss(OBS, spec, hidden=(256, 256)))
+        update = SACUpdater(make_sac_loss(OBS, spec, hidden=(256, 256), obs_range=(-1.0, 1.0)))
         batches = random_batches(warmup + updates)
     for b in batches[:warmup]:
         update(b)

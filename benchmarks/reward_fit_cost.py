@@ -22,7 +22,7 @@ from eps_torchrl.training.fit import expectation_pair_logits, fit_reward, with_l
 
 
 def seconds_per_epoch(pairs, labels, dynamics, members: int, epochs: int) -> float:
-    reward = SurrogateReward(2, 2, members=members)
+    reward = SurrogateReward(2, 2, members=members, obs_range=(0.0, 7.0))
     pairs = with_log_t_hat(dynamics, pairs.clone())
     logits = lambda p: expectation_pair_logits(reward, dynamics, p)
     fit_reward(reward, logits, pairs[:64], labels[:64], epochs=1)  # warm-up
@@ -43,7 +43,7 @@ def main() -> None:
     env = make_navigation("d1", batch_size=2 * n_max, seed=0, exploring_starts=1.0)
     all_pairs = env.rollout(10, break_when_any_done=False).reshape(n_max, 2, 10)
     all_labels = (torch.rand(n_max) < 0.5).float()
-    dynamics = GaussianDynamics(2, 2)
+    dynamics = GaussianDynamics(2, 2, obs_range=(0.0, 7.0))
     rows = []
     for n in args.sizes:
         one = seconds_per_epoch(all_pairs[:n], all_labels[:n], dynamics, 1, args.epochs)

@@ -124,13 +124,14 @@ def main() -> None:
                       "done": b["next", "done"][:, 0].float()} for b in batches]
     spec = make_navigation("d1").action_spec_unbatched
     plain = PlainSAC()
-    recipe = SACUpdater(make_sac_loss(OBS, spec))
-    stacked = LoneStackedUpdater(SACUpdater(make_sac_loss(OBS, spec)))  # the lone run's default step
+    recipe = SACUpdater(make_sac_loss(OBS, spec, obs_range=(-1.0, 1.0)))
+    # the lone run's default step
+    stacked = LoneStackedUpdater(SACUpdater(make_sac_loss(OBS, spec, obs_range=(-1.0, 1.0))))
     candidates = {"plain_pytorch": (plain.update, plain_batches), "torchrl_recipe": (recipe, batches),
                   "stacked_recipe": (stacked, batches)}
     compile_seconds = {}
     for backend in args.compile:
-        compiled = SACUpdater(make_sac_loss(OBS, spec), compile=backend)
+        compiled = SACUpdater(make_sac_loss(OBS, spec, obs_range=(-1.0, 1.0)), compile=backend)
         t0 = time.perf_counter()
         for b in batches[:3]:
             compiled(b)

@@ -43,7 +43,8 @@ from eps_torchrl.utils.cpu import cpu_record
 
 def stacked_updater(runs: int, width: int, spec, bf16: bool, fused: bool = False) -> StackedSACUpdater:
     """The library's stacked update over ``runs`` fresh recipe updaters."""
-    members = [SACUpdater(make_sac_loss(OBS, spec, hidden=(width, width))) for _ in range(runs)]
+    members = [SACUpdater(make_sac_loss(OBS, spec, hidden=(width, width), obs_range=(-1.0, 1.0)))
+               for _ in range(runs)]
     return StackedSACUpdater(members, bf16=bf16, fused_adam=fused)
 
 
@@ -95,7 +96,7 @@ def main() -> None:
     recipe_batches = random_batches(n)
     candidates = {}  # name -> (update fn, batches, runs per call)
     for width in args.widths:
-        updater = SACUpdater(make_sac_loss(OBS, spec, hidden=(width, width)))
+        updater = SACUpdater(make_sac_loss(OBS, spec, hidden=(width, width), obs_range=(-1.0, 1.0)))
         candidates[f"recipe_w{width}"] = (updater, recipe_batches, 1)
         for runs in args.runs:
             batches = stacked_batches(runs, n)

@@ -39,16 +39,16 @@ def test_ensemble_members_are_independent() -> None:
 
 def test_learner_outputs_and_clipping() -> None:
     td = rollout(0, batch=8, steps=5)
-    dyn = GaussianDynamics(2, 2, hidden=(32, 32), members=2)
+    dyn = GaussianDynamics(2, 2, hidden=(32, 32), members=2, obs_range=(0.0, 7.0))
     out = dyn(td.clone())
     assert out["dynamics", "loc"].shape == (8, 5, 2, 2)
     assert ((out["dynamics", "loc"] >= 0) & (out["dynamics", "loc"] <= 7)).all()
     assert dyn.log_prob(td).shape == (8, 5, 2)
-    reward = SurrogateReward(2, 2, hidden=(32, 32), members=3, clip=0.5)
+    reward = SurrogateReward(2, 2, hidden=(32, 32), members=3, clip=0.5, obs_range=(0.0, 7.0))
     mean, log_std = reward.predict(td["observation"] * 100, td["action"])
     assert mean.shape == (8, 5, 3) and mean.abs().max() <= 0.5
     with pytest.raises(ValueError, match="clip=0 must be > 0"):
-        SurrogateReward(2, 2, clip=0)
+        SurrogateReward(2, 2, clip=0, obs_range=(0.0, 7.0))
 
 
 @pytest.mark.slow  # a long fit to an accuracy target
@@ -56,7 +56,7 @@ def test_gaussian_dynamics_nll_within_5_percent_of_the_true_dynamics() -> None:
     """With the layout's walls, every transition counts, the stuck ones as the stay atom."""
     torch.manual_seed(0)
     world = make_navigation("d1").world
-    model = GaussianDynamics(2, 2, walls=world.layout.wall_mask())
+    model = GaussianDynamics(2, 2, walls=world.layout.wall_mask(), obs_range=(0.0, 7.0))
     fit_dynamics(model, rollout(0, steps=80), steps=3000, batch_size=256, lr=1e-3)
     test = rollout(1, steps=20).reshape(-1)
     stuck = (test["next", "observation"] == test["observation"]).all(-1)
@@ -74,7 +74,8 @@ def test_uncensored_dynamics_collapse_on_stuck_transitions() -> None:
     td = rollout(0, steps=40).reshape(-1)
     stuck = td[(td["next", "observation"] == td["observation"]).all(-1)]
     world = make_navigation("d1").world
-    plain, censored = GaussianDynamics(2, 2), GaussianDynamics(2, 2, walls=world.layout.wall_mask())
+    plain = GaussianDynamics(2, 2, obs_range=(0.0, 7.0))
+    censored = GaussianDynamics(2, 2, walls=world.layout.wall_mask(), obs_range=(0.0, 7.0))
     for model in (plain, censored):
         fit_dynamics(model, stuck, steps=300, batch_size=256, lr=1e-3)
     true = world.motion.log_prob(stuck["observation"], stuck["action"], stuck["next", "observation"])
@@ -84,7 +85,7 @@ def test_uncensored_dynamics_collapse_on_stuck_transitions() -> None:
         # (the fit works through the wall mass), and a log-probability is never above 0.
         assert true.mean() < censored.log_prob(stuck).mean() <= 0.0
     with pytest.raises(ValueError, match="walls must be a"):
-        GaussianDynamics(2, 2, walls=world.layout.wall_mask().float())
+        GaussianDynamics(2, 2, walls=world.layout.wall_mask().float(), obs_range=(0.0, 7.0))
 
 
 def test_bradley_terry_logits_are_return_differences() -> None:
@@ -150,7 +151,7 @@ def test_a_bf16_reward_fit_learns_the_preferences_as_the_fp32_fit_does() -> None
     fitted = {}
     for bf16 in (False, True):
         torch.manual_seed(0)
-        reward = SurrogateReward(2, 2, hidden=(64, 64))
+        reward = SurrogateReward(2, 2, hidden=(64, 64), obs_range=(0.0, 7.0))
         logits = lambda p, r=reward: bradley_terry_pair_logits(r, p)  # noqa: E731
         losses = fit_reward(reward, logits, pairs[:300], labels[:300], epochs=15, lr=1e-3, bf16=bf16)
         assert all(math.isfinite(v) for v in losses) and losses[-1] < 0.6 * losses[0]
@@ -168,8 +169,26 @@ def test_a_bf16_dynamics_fit_reaches_the_fp32_fits_likelihood() -> None:
     nll = {}
     for bf16 in (False, True):
         torch.manual_seed(0)
-        model = GaussianDynamics(2, 2, hidden=(64, 64), walls=make_navigation("d1").layout.wall_mask())
+        model = GaussianDynamics(2, 2, hidden=(64, 64), walls=make_navigation("d1").layout.wall_mask(),
+                                 obs_range=(0.0, 7.0))
         fit_dynamics(model, data, steps=300, seed=0, bf16=bf16)
         with torch.no_grad():
             nll[bf16] = model.nll(held_out).item()
     assert nll[True] != nll[False] and abs(nll[True] - nll[False]) < 0.05 * abs(nll[False]) + 0.05
+
+
+def test_learners_and_sac_nets_need_an_observation_range_and_read_it_from_the_env() -> None:
+    """No grid-sized default: a range is passed or read from a bounded spec, else one line says so."""
+    from eps_torchrl.modules import make_sac_actor, observation_range
+
+    env = make_navigation("d1")
+    assert observation_range(env) == (0.0, 7.0)
+    big = make_navigation({"name": "big", "size": 12, "start": [1, 1], "goal": {"x": [9, 9], "y": [9, 9]}})
+    assert observation_range(big) == (0.0, 12.0)
+    for build, what in ((lambda: GaussianDynamics(2, 2), "GaussianDynamics"),
+                        (lambda: SurrogateReward(2, 2), "SurrogateReward"),
+                        (lambda: make_sac_actor(2, env.action_spec_unbatched), "make_sac_actor")):
+        with pytest.raises(ValueError, match=f"{what} needs obs_range=\\(low, high\\)"):
+            build()
+    with pytest.raises(ValueError, match=r"obs_range=\(3.0, 3.0\) is not allowed; allowed: finite low < high"):
+        SurrogateReward(2, 2, obs_range=(3.0, 3.0))

@@ -114,10 +114,11 @@ def fitted_learners() -> tuple[GaussianDynamics, SurrogateReward, TensorDictBase
     n, k = 16, 6
     env = make_navigation("d1", batch_size=2 * n, seed=3, exploring_starts=1.0)
     pairs = env.rollout(k, break_when_any_done=False).reshape(n, 2, k)
-    dynamics = GaussianDynamics(2, 2, hidden=(32, 32), members=3, walls=env.layout.wall_mask())
+    dynamics = GaussianDynamics(2, 2, hidden=(32, 32), members=3, walls=env.layout.wall_mask(),
+                                obs_range=(0.0, 7.0))
     losses = fit_dynamics(dynamics, pairs, steps=20, batch_size=64, lr=1e-2, seed=0)
     assert losses[-1] < losses[0] - 1.0  # really moved away from init
-    reward = SurrogateReward(2, 2, hidden=(32, 32), members=2)
+    reward = SurrogateReward(2, 2, hidden=(32, 32), members=2, obs_range=(0.0, 7.0))
     return dynamics, reward, pairs
 
 

@@ -301,7 +301,7 @@ def test_products_of_distributions() -> None:
 def test_policy_shaping_of_two_equal_actors_keeps_the_mode_and_narrows() -> None:
     env = make_navigation("d1", batch_size=5)
     spec = env.action_spec_unbatched
-    actor = make_sac_actor(2, spec, (32, 32))
+    actor = make_sac_actor(2, spec, (32, 32), obs_range=(-1.0, 1.0))
     shaped = PolicyShaping(actor, actor, spec)
     td = env.reset()
     with set_exploration_type(ExplorationType.DETERMINISTIC):

@@ -7,9 +7,11 @@ from eps_torchrl.modules.policy_shaping import (
     product_of_categoricals,
     product_of_gaussians,
 )
+from eps_torchrl.modules.ranges import observation_range
 from eps_torchrl.modules.sac import make_sac_actor, make_sac_qvalue
 
 __all__ = [
     "EnsembleMLP", "GaussianDynamics", "PolicyShaping", "StackedLinear", "SurrogateReward",
-    "make_sac_actor", "make_sac_qvalue", "product_of_categoricals", "product_of_gaussians",
+    "make_sac_actor", "make_sac_qvalue", "observation_range", "product_of_categoricals",
+    "product_of_gaussians",
 ]

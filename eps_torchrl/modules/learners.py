@@ -18,6 +18,7 @@ from torch import nn
 
 from eps_torchrl.envs.motion import censored_log_prob
 from eps_torchrl.modules.ensemble import EnsembleMLP
+from eps_torchrl.modules.ranges import checked_range
 
 OBS, ACT, NEXT_OBS = "observation", "action", ("next", "observation")
 LOG_STD_MIN, LOG_STD_MAX = -6.0, 2.0
@@ -58,6 +59,8 @@ class GaussianDynamics(TensorDictModule):
     Without, a density on such stuck transitions rewards a collapsing spread without bound.
 
     Writes ``("dynamics", "loc")`` and ``("dynamics", "log_std")``, each ``[..., E, obs_dim]``.
+    ``obs_range`` (required) is the observation's ``(low, high)``, e.g. ``observation_range(env)``;
+    the mean is clamped to it (or to ``target_range``).
 
     By default it models the next observation. ``target=("next", "speed"), base="speed"``
     models one part of the state instead (the driving raters' belief covers the ego's speed
@@ -65,11 +68,12 @@ class GaussianDynamics(TensorDictModule):
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256),
-                 members: int = 1, obs_range: tuple[float, float] = (0.0, 7.0),
+                 members: int = 1, obs_range: tuple[float, float] | None = None,
                  walls: torch.Tensor | None = None, target: str | tuple[str, ...] = NEXT_OBS,
                  base: str = OBS, target_dim: int | None = None,
                  target_range: tuple[float, float] | None = None) -> None:
         target_dim = obs_dim if target_dim is None else target_dim
+        obs_range = checked_range(obs_range, "GaussianDynamics")
         net = _DynamicsNet(obs_dim, act_dim, target_dim, hidden, members, obs_range, target_range or obs_range)
         in_keys = [OBS, ACT] if base == OBS else [OBS, ACT, base]
         super().__init__(net, in_keys=in_keys, out_keys=[("dynamics", "loc"), ("dynamics", "log_std")])
@@ -109,13 +113,15 @@ class SurrogateReward(TensorDictModule):
     """``u^_H(s, a) ~ N(mean, exp(log_std)^2)`` with the mean smoothly clipped to ``[-clip, clip]``.
 
     Writes ``("surrogate", "loc")`` and ``("surrogate", "log_std")``, each ``[..., E]``.
+    ``obs_range`` (required) is the observation's ``(low, high)``, e.g. ``observation_range(env)``.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256),
-                 members: int = 1, obs_range: tuple[float, float] = (0.0, 7.0),
+                 members: int = 1, obs_range: tuple[float, float] | None = None,
                  clip: float = 200.0) -> None:
         if clip <= 0:
             raise ValueError(f"clip={clip} must be > 0")
+        obs_range = checked_range(obs_range, "SurrogateReward")
         super().__init__(_RewardNet(obs_dim, act_dim, hidden, members, obs_range, clip),
                          in_keys=[OBS, ACT], out_keys=[("surrogate", "loc"), ("surrogate", "log_std")])
 

@@ -11,6 +11,8 @@ from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import MLP, OneHotCategorical, ProbabilisticActor, TanhNormal, ValueOperator
 
+from eps_torchrl.modules.ranges import checked_range
+
 OBS_KEY = "observation"
 
 
@@ -43,7 +45,7 @@ def make_sac_actor(
     action_spec: TensorSpec,
     hidden: Sequence[int] = (256, 256),
     obs_key: str = OBS_KEY,
-    obs_range: tuple[float, float] = (-1.0, 1.0),
+    obs_range: tuple[float, float] | None = None,
     device: torch.device | str = "cpu",
 ) -> ProbabilisticActor:
     """A TanhNormal policy ``a ~ tanh(N(mu(s), sigma(s)))`` scaled to the action spec's box.
@@ -53,10 +55,12 @@ def make_sac_actor(
         action_spec: a bounded spec; its low/high bound the squashed action.
         hidden: hidden layer widths (ReLU), 2x256 as in the SAC code the paper built on.
         obs_key: the observation key the policy reads.
-        obs_range: ``(low, high)`` of the observation, mapped to ``[-1, 1]`` at the input.
+        obs_range: ``(low, high)`` of the observation, mapped to ``[-1, 1]`` at the input;
+            required (e.g. :func:`~eps_torchrl.modules.observation_range` of the env).
         device: where the parameters live.
     """
     action_dim = action_spec.shape[-1]
+    obs_range = checked_range(obs_range, "make_sac_actor")
     net = nn.Sequential(
         _mlp(obs_dim, 2 * action_dim, hidden, obs_range, device),
         NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=1e-4),
@@ -78,10 +82,12 @@ def make_sac_qvalue(
     action_dim: int,
     hidden: Sequence[int] = (256, 256),
     obs_key: str = OBS_KEY,
-    obs_range: tuple[float, float] = (-1.0, 1.0),
+    obs_range: tuple[float, float] | None = None,
     device: torch.device | str = "cpu",
 ) -> ValueOperator:
-    """A Q critic ``Q(s, a)`` on the concatenated observation and action; SACLoss twins it."""
+    """A Q critic ``Q(s, a)`` on the concatenated observation and action; SACLoss twins it.
+    ``obs_range`` is required, as for :func:`make_sac_actor`."""
+    obs_range = checked_range(obs_range, "make_sac_qvalue")
     return ValueOperator(_mlp(obs_dim + action_dim, 1, hidden, obs_range, device), in_keys=[obs_key, "action"],
                          out_keys=["state_action_value"])
 

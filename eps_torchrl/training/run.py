@@ -32,6 +32,7 @@ from eps_torchrl.evaluation.measures import pit_clearance
 from eps_torchrl.evaluation.plots import save_paths_figure
 from eps_torchrl.evaluation.rollouts import episode_metrics, episode_paths, load_trajectories, run_episodes
 from eps_torchrl.humans import make_human
+from eps_torchrl.modules.ranges import observation_range
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, resolved_updater, validate
 from eps_torchrl.training.loggers import make_logger
@@ -150,7 +151,7 @@ def make_sac(cfg: DictConfig, env: EnvBase) -> SACUpdater | LoneStackedUpdater:
         obs_dim=env.observation_spec["observation"].shape[-1],
         action_spec=env.action_spec_unbatched, hidden=tuple(cfg.sac.hidden), gamma=cfg.sac.gamma,
         alpha_init=cfg.sac.alpha_init, target_entropy=cfg.sac.target_entropy,
-        obs_range=(0.0, float(env.layout.size)), device=cfg.device,
+        obs_range=observation_range(env), device=cfg.device,
     )
     updater = SACUpdater(loss, lr=cfg.sac.lr, tau=cfg.sac.tau, compile=cfg.sac.compile)
     if resolved_updater(cfg) != "stacked":

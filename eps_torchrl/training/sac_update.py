@@ -26,10 +26,11 @@ def make_sac_loss(
     gamma: float = 0.99,
     alpha_init: float = 1.0,
     target_entropy: float | str = "auto",
-    obs_range: tuple[float, float] = (-1.0, 1.0),
+    obs_range: tuple[float, float] | None = None,
     device: torch.device | str = "cpu",
 ) -> SACLoss:
-    """SACLoss on a TanhNormal actor and twin critics, with learned alpha (target -|A| by default)."""
+    """SACLoss on a TanhNormal actor and twin critics, with learned alpha (target -|A| by default).
+    ``obs_range`` (required) is the observation's ``(low, high)``, e.g. ``observation_range(env)``."""
     actor = make_sac_actor(obs_dim, action_spec, hidden, obs_range=obs_range, device=device)
     qvalue = make_sac_qvalue(obs_dim, action_spec.shape[-1], hidden, obs_range=obs_range,
                              device=device)
