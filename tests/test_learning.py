@@ -48,8 +48,8 @@ def test_u_hat_fit_with_the_true_dynamics_predicts_her_and_ranks_like_the_oracle
     """The expectation model, given the true ``log T_A``, learns a ``u^_H`` that predicts her
     held-out answers and orders state-actions as the exact ``u_H`` does.
 
-    Measured here: accuracy 0.768, Spearman 0.684 (flipped labels: 0.25 and -0.65; an
-    untrained model about 0.5 and 0). The recipe's full-size net reaches 0.78 / 0.73."""
+    Measured here: accuracy 0.771, Spearman 0.707; with her labels flipped, Spearman -0.64, and
+    with the oracle's KL dropped, 0.41. The recipe's full-size net reaches about 0.78 / 0.73."""
     train, labels, test, test_labels = d1_answers
     human = make_human("d1")
     for pairs in (train, test):  # the true T_A in place of a fitted T^_A
@@ -88,7 +88,7 @@ def test_drlhp_reward_ranks_a_walk_to_the_goal_above_a_walk_into_the_pit(d1_answ
     """After a Bradley-Terry fit on her answers, ``sum_t r^`` ranks four known-better segments
     (east on the open floor) above their worse twins (north into the pit), as her scores do.
 
-    Measured here: logits 0.62 to 1.22; with flipped labels -1.10 to -1.87."""
+    Measured here: logits 0.69 to 1.12; with her labels flipped, -0.45 to -1.02."""
     train, labels, _, _ = d1_answers
     human = make_human("d1")
     good = [straight_segment(human.world, (x, 1.5), (1.0, 0.0)) for x in (1.5, 1.8, 2.1, 2.4)]
