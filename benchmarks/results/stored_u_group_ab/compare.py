@@ -1,6 +1,6 @@
 """Compares the A/B's two output folders run by run: group walls, and which outputs differ.
 
-    python benchmarks/results/stored_u_group_ab/compare.py /work/ab/old/runs /work/ab/new/runs > result.json
+    python benchmarks/results/stored_u_group_ab/compare.py ../ab/old/runs ../ab/new/runs > result.json
 """
 
 from __future__ import annotations
