@@ -129,7 +129,8 @@ ORACLE_LAM = 5.0
 
 @pytest.fixture(scope="module")
 def mud_runs(tmp_path_factory) -> dict[str, dict]:
-    """SAC, her expected policy and oracle EPS at ``ORACLE_LAM`` on the mud layout, trained once."""
+    """SAC, her expected policy and oracle EPS at ``ORACLE_LAM`` on the mud layout, trained once,
+    and random actions' metrics there (``"random"``)."""
     root = tmp_path_factory.mktemp("mud")
     with synthetic_human_for(MUD_LAYOUT["name"], MUD_BELIEF):
         runs = {
@@ -144,6 +145,7 @@ def mud_runs(tmp_path_factory) -> dict[str, dict]:
             domain=MUD_LAYOUT))
     for name, result in runs.items():
         result["dir"] = root / name
+    runs["random"] = random_policy_metrics()
     return runs
 
 
@@ -159,7 +161,7 @@ def test_sac_learns_to_reach_the_goal_far_above_random(mud_runs) -> None:
 
     Measured here: success 1.0 in about 4 steps and return 132 at seeds 0, 1 and 2, against
     random's -10 (success 0)."""
-    sac, rnd = mud_runs["sac"], random_policy_metrics()
+    sac, rnd = mud_runs["sac"], mud_runs["random"]
     assert json.loads((mud_runs["sac"]["dir"] / "eval.json").read_text())["success_rate"] == sac["success_rate"]
     assert rnd["success_rate"] < 0.1 and sac["success_rate"] >= 0.9, (rnd, sac["success_rate"])
     assert sac["return_mean"] > rnd["return_mean"] + 100
@@ -178,7 +180,7 @@ def test_oracle_eps_beats_random_and_bends_from_sacs_path_toward_hers(mud_runs) 
     to her paths 0.60 / 0.42 / 0.43 against SAC's 0.79 / 0.60 / 0.62 (ratios 0.69-0.76);
     explicability 135 / 140 / 119 against SAC's 114 (hers 142-149). At 1,200 frames one of the
     three policies missed its road at seeds 1 and 2."""
-    eps, sac, rnd = mud_runs["eps"], mud_runs["sac"], random_policy_metrics()
+    eps, sac, rnd = mud_runs["eps"], mud_runs["sac"], mud_runs["random"]
     assert eps["oracle"] is True and eps["lam"] == ORACLE_LAM
     assert eps["return_mean"] > rnd["return_mean"] + 100 and eps["success_rate"] >= 0.9, eps
     hers = paths_of(mud_runs["expected"], "expected_trajectories.pt")
