@@ -109,7 +109,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=15000)
     ap.add_argument("--lam", type=float, default=2.0)
     ap.add_argument("--train-road", choices=("sleet", "dry"), default="sleet",
-                    help="the road the agents learn on (tests are on sleet); dry: DESIGN.md's literal reading")
+                    help="the road the agents learn on (tests are on sleet); dry: the appendix's literal "
+                         "reading")
     ap.add_argument("--episodes", type=int, default=50, help="test drives per run")
     ap.add_argument("--runs", type=Path, help="run folders (default: runs/<stem>)")
     ap.add_argument("--out", type=Path, default=RESULTS)

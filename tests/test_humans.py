@@ -20,7 +20,7 @@ def test_gaussian_kl_matches_torch_and_design_example() -> None:
     ref = torch.distributions.kl_divergence(torch.distributions.Normal(mp, sp),
                                             torch.distributions.Normal(mq, sq)).sum(-1)
     assert torch.allclose(gaussian_kl(mp, sp, mq, sq), ref, atol=1e-5)
-    # DESIGN.md: her spread 0.55 against the agent's 0.05 costs about 3.8 a step.
+    # her spread 0.55 against the agent's 0.05 costs about 3.8 a step.
     z = torch.zeros(1, 2)
     kl = gaussian_kl(z, torch.full((1, 2), 0.05), z, torch.full((1, 2), 0.55))
     assert kl.item() == pytest.approx(3.8, abs=0.01)

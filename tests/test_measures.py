@@ -1,4 +1,4 @@
-"""Win rate and path distance (FORMULATION.md's measures) and their use against finished runs."""
+"""Win rate and path distance (measures of docs/method.md) and their use against finished runs."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 # D1 (appendix A.1): cliff walking in a 7x7 continuous grid. The pit touches the top wall,
 # so the shortest path to the goal skirts the pit's lower edge.
-# Magnitudes: DESIGN.md's starting point (speed <= 0.5/step, noise 0.05, progress scale 10).
+# Magnitudes: chosen with the exact u_H before any learner (speed <= 0.5/step, noise 0.05, progress scale 10).
 name: d1
 size: 7
 start: [1, 1]

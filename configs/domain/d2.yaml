@@ -1,6 +1,6 @@
 # D2 (appendix A.1): as D1 with the pit one block lower: a corridor opens above it,
 # so there are two ways round the pit to the goal.
-# Magnitudes: DESIGN.md's starting point (speed <= 0.5/step, noise 0.05, progress scale 10).
+# Magnitudes: chosen with the exact u_H before any learner (speed <= 0.5/step, noise 0.05, progress scale 10).
 name: d2
 size: 7
 start: [1, 1]

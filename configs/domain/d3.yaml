@@ -1,7 +1,7 @@
 # D3 (appendix A.1): two roads from the top-left start to the bottom-right goal, split by an
 # impassable block. The top road (rows 4-5) is ice with the pit at its right end; the left
 # road (column 1, then row 1) is sand, on which the agent gets stuck (speed factor 0.1).
-# Magnitudes: DESIGN.md's starting point (speed <= 0.5/step, floor and ice noise 0.05).
+# Magnitudes: chosen with the exact u_H before any learner (speed <= 0.5/step, floor and ice noise 0.05).
 name: d3
 size: 7
 start: [1, 5]

@@ -1,7 +1,7 @@
 # D4 (appendix A.1): D3 with maneuverable sand. Two roads from the top-left start to the bottom-right goal, split by an
 # impassable block. The top road (rows 4-5) is ice with the pit at its right end; the left
 # road (column 1, then row 1) is sand, which only slows the agent (speed factor 0.85).
-# Magnitudes: DESIGN.md's starting point (speed <= 0.5/step, floor and ice noise 0.05).
+# Magnitudes: chosen with the exact u_H before any learner (speed <= 0.5/step, floor and ice noise 0.05).
 name: d4
 size: 7
 start: [1, 5]

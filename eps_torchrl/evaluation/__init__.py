@@ -1,4 +1,4 @@
-"""Evaluation episodes, the measures of FORMULATION.md, and figures."""
+"""Evaluation episodes, the measures of docs/method.md, and figures."""
 
 from eps_torchrl.evaluation.plots import draw_domain, draw_paths, save_paths_figure
 from eps_torchrl.evaluation.rollouts import (

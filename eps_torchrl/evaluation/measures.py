@@ -1,4 +1,4 @@
-"""Measures of FORMULATION.md: explicability and win rate under the synthetic human, path distances."""
+"""Measures of docs/method.md: explicability and win rate under the synthetic human, path distances."""
 
 from __future__ import annotations
 

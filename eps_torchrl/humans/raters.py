@@ -3,7 +3,7 @@
 Each rater rates the driving features' importance 1-5 (her ``R_H`` is the rated linear
 reward) and believes the ego brakes as on a dry road: she expects the ego's next speed to be
 the dry-road speed for the same meta-action, with spread ``speed_std``. She scores a step by
-``R_H + log T_H(speed' | s, a)`` (FORMULATION.md's ``S_H``), answers segment pairs like the
+``R_H + log T_H(speed' | s, a)`` (``S_H`` of docs/method.md), answers segment pairs like the
 navigation humans, and marks a whole test drive 1-10. A panel answers queries in turn and
 keeps who answered; test marks come from a panel held out from training.
 """

@@ -41,7 +41,7 @@ class LabelerSettings:
 
 
 class ScoringLabeler(ABC):
-    """Answers pairs ``[N, 2, k]`` by the softmax of segment scores (FORMULATION.md's ``S_H``).
+    """Answers pairs ``[N, 2, k]`` by the softmax of segment scores (``S_H`` of docs/method.md).
 
     Args:
         settings: how she answers.

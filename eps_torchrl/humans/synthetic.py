@@ -1,6 +1,6 @@
 """Synthetic humans: a believed world ``(T_H, R_H)``, her segment score ``S_H`` and her answers.
 
-She scores a segment by its log-likelihood under her expectation (FORMULATION.md),
+She scores a segment by its log-likelihood under her expectation (docs/method.md),
 ``S_H = sum_t gamma_m^(k-1-t) * (R_H(s_t, a_t) + log T_H(s_{t+1} | s_t, a_t))`` with
 ``R_H = r_A`` (the realised reward), and prefers the higher score with rationality ``beta``.
 The irrationalities of preference-learning benchmarks are options: mistakes, "equally good"

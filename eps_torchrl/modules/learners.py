@@ -2,7 +2,7 @@
 
 Both are Gaussian (appendix: mean and log-std from 2x256 ReLU nets), so ``log T^_A`` is a
 closed-form log-density and ``u^_H`` carries the spread of the per-step residual
-``R_H + log T_H - log T_A`` around its mean (FORMULATION.md). Ensembles are a stacked
+``R_H + log T_H - log T_A`` around its mean (docs/method.md). Ensembles are a stacked
 member dimension, the last batch dimension of their outputs (``[..., E]``).
 """
 

@@ -25,7 +25,7 @@ def expectation_logits(u_mean: torch.Tensor, u_log_std: torch.Tensor,
     """EPS: ``S^ = sum_t u^_H + log T^_A``, with the probit correction for ``u^_H``'s spread.
 
     ``sigmoid(delta / sqrt(1 + (pi / 8) * sum var))`` approximates the preference averaged
-    over the Gaussian residuals (FORMULATION.md).
+    over the Gaussian residuals (docs/method.md).
     """
     score = (u_mean + log_t_hat).sum(2)
     var = (2 * u_log_std).exp().sum(2).sum(1)

@@ -24,7 +24,7 @@ term is in nats). Three normalisations, chosen with ``spread``:
   wall whose ``u^_H`` was too high). The exact oracle ``u_H`` is in reward units already.
 - ``"affine"``: ``u_norm = (u - mean_B(u)) / std_B(u) * std_B(r_A) + mean_B(r_A)``, for a
   surrogate whose scale means nothing (any affine change of ``u`` leaves ``u_norm`` as is).
-- ``"center"``: ``u_norm = u - mean_B(u)`` (FORMULATION's zero mean, the learned scale kept).
+- ``"center"``: ``u_norm = u - mean_B(u)`` (the method page's zero mean, the learned scale kept).
   Where the agent makes progress on average, ``mean_B(r_A) > 0`` and ``"shift"`` makes a
   standing step's ``r~`` positive wherever ``u^_H`` is above its mean: measured on D3 (seed
   0, lambda 1), a learned-EPS agent parked at a wall above the goal earning

@@ -1,8 +1,8 @@
 """highway-env's Kinematics observation computed with numpy arrays instead of pandas frames.
 
 The stock ``KinematicObservation`` builds a pandas DataFrame every step, about half of a
-step's time on a small road (DESIGN.md). This one gives the same array (a test compares
-them on the same scenes) for the options the braking scenario uses and defers to the stock
+step's time on a small road (measured on highway-env 1.12). This one gives the same array (a
+test compares them on the same scenes) for the options the braking scenario uses and defers to the stock
 code for the rest (shuffled order, intentions, curved lanes).
 """
 
