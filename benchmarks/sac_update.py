@@ -23,7 +23,7 @@ from torch import nn
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
-from eps_torchrl.training.stacked_sac import LoneStackedUpdater
+from eps_torchrl.training.stacked_sac import FusedSACUpdater
 from eps_torchrl.utils.cpu import cpu_record
 
 OBS, ACT, HID, BATCH = 2, 2, 256, 256
@@ -126,7 +126,7 @@ def main() -> None:
     plain = PlainSAC()
     recipe = SACUpdater(make_sac_loss(OBS, spec, obs_range=(-1.0, 1.0)))
     # the lone run's default step
-    stacked = LoneStackedUpdater(SACUpdater(make_sac_loss(OBS, spec, obs_range=(-1.0, 1.0))))
+    stacked = FusedSACUpdater(SACUpdater(make_sac_loss(OBS, spec, obs_range=(-1.0, 1.0))))
     candidates = {"plain_pytorch": (plain.update, plain_batches), "torchrl_recipe": (recipe, batches),
                   "stacked_recipe": (stacked, batches)}
     compile_seconds = {}

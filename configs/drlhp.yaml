@@ -11,6 +11,7 @@ method: drlhp
 seed: 0
 frames: 30000
 lam: 1.0
+task_weight: 0.0  # r~ = lam * r^_norm: the learned reward alone
 oracle: false
 preferences:
   model: bradley_terry

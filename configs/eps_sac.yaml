@@ -12,6 +12,7 @@ method: eps
 seed: 0
 frames: 30000
 lam: 1.0
+task_weight: 1.0  # r~ = r_A + lam * u_norm
 oracle: false
 run_dir: runs/${method}/${domain.name}/lam${lam}_seed${seed}
 

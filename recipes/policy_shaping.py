@@ -19,11 +19,10 @@ from omegaconf import DictConfig
 
 from eps_torchrl.evaluation.measures import comparisons, explicability
 from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
-from eps_torchrl.humans import make_human
 from eps_torchrl.modules import PolicyShaping
-from eps_torchrl.training.config import register_schema
-from eps_torchrl.training.preference_setup import belief_of
-from eps_torchrl.training.run import eval_env_factory, prepare_run, run_cli, write_results
+from eps_torchrl.training.config import PolicyShapingConfig, register_schema
+from eps_torchrl.training.preference_outputs import belief_of
+from eps_torchrl.training.run import prepare_run, run_cli, write_results
 from eps_torchrl.training.trained import load_trained_actor
 
 register_schema()
@@ -32,19 +31,21 @@ register_schema()
 def train_policy_shaping(cfg: DictConfig) -> dict:
     """Loads both actors, evaluates their product, writes eval.json, paths.png and trajectories."""
     start = time.perf_counter()
-    setup = prepare_run(cfg)
-    layout = setup.layout
-    actor_a = load_trained_actor(cfg.sac_run, layout, key="sac_run")
-    actor_h = load_trained_actor(cfg.drlhp_run, layout, key="drlhp_run")
-    env = eval_env_factory(cfg, layout)(cfg.eval.seed, cfg.eval.episodes)
+    setup = prepare_run(cfg, PolicyShapingConfig)
+    domain = setup.domain
+    actor_a = load_trained_actor(cfg.sac_run, domain, key="sac_run")  # pi_A: SAC on r_A
+    actor_h = load_trained_actor(cfg.drlhp_run, domain, key="drlhp_run")  # pi_H: DRLHP on her taste
+    env = domain.make_eval_env(cfg.eval.episodes, cfg.eval.seed, device=cfg.device)
     policy = PolicyShaping(actor_a, actor_h, env.action_spec_unbatched)
-    episodes = run_episodes(env, policy, layout.horizon)
-    human = make_human(layout, cfg.human.kind, seed=cfg.seed, belief=belief_of(cfg))
+    episodes = run_episodes(env, policy, domain.horizon)
+    human = domain.human(cfg.human.kind, cfg.seed, belief=belief_of(cfg))
     extra = {"frames": 0, "updates": 0, "wall_seconds": round(time.perf_counter() - start, 2),
              "sac_run": str(cfg.sac_run), "drlhp_run": str(cfg.drlhp_run), "human": cfg.human.kind,
              "measured_with": human.name}
-    return write_results(setup, cfg, episode_metrics(episodes), episodes, extra, measure=lambda eps: {
-        **explicability(human, eps), **comparisons(human, eps, cfg.compare.sac_run, cfg.compare.expected_run)})
+    return write_results(setup, cfg.method, cfg.seed, episode_metrics(episodes), episodes, extra,
+                         measure=lambda eps: {**explicability(human, eps),
+                                              **comparisons(human, eps, cfg.compare.sac_run, cfg.compare.expected_run)},
+                         policy=policy, eval_seed=cfg.eval.seed)
 
 
 @hydra.main(config_path="../configs", config_name="policy_shaping", version_base="1.3")

@@ -1,83 +1,96 @@
-"""SAC on the task reward of a navigation domain (the agent's optimum, EPS at lambda = 0).
+"""SAC on the task reward (the agent's optimum, EPS at lambda = 0), or in her believed world.
 
     python recipes/sac.py domain=d1 seed=0 frames=30000 logger=wandb run_dir=runs/sac_d1
     python recipes/sac.py resume=runs/sac_d1/checkpoints/last.pt run_dir=runs/sac_d1
     python recipes/sac.py domain=d1 world=human method=expected   # the human-expected policy
 
-Steps: batched env -> Collector -> replay buffer -> SACLoss updates; deterministic
-evaluation every ``eval.every`` frames; eval.json, paths.png, eval_trajectories.pt and
-checkpoints in ``run_dir``. On the navigation domains eval.json also holds the explicability of
-its episodes under the domain's default human (the measure EPS writes), so runs compare
-without the episodes. With ``world=human`` SAC learns in the default human's believed
-world (her ``T_H`` as the dynamics): the policy she expects. It is evaluated in the real world
-(eval.json) and in hers (``believed_world``, expected_trajectories.pt, expected_paths.png).
+The parts, in the order they are built below: the batched env (``world=human``: the dynamics
+she believes, so SAC learns the policy she expects); SAC (TorchRL's SACLoss, Adam, soft target
+updates); the collector; a uniform replay buffer; then the loop: collect -> store -> SAC update
+-> evaluate, log -> checkpoint. Evaluation is always in the real world. Where the domain has a
+default human, eval.json also holds her explicability of the episodes (the measure EPS writes);
+``world=human`` adds the episodes in her world (``believed_world``, expected_trajectories.pt).
 """
 
 from __future__ import annotations
 
 from functools import partial
+from typing import Any
 
 import hydra
 from omegaconf import DictConfig
 
-from eps_torchrl.envs.domains import Layout
 from eps_torchrl.evaluation.measures import explicability
-from eps_torchrl.humans import make_human
-from eps_torchrl.training.config import register_schema
-from eps_torchrl.training.loop import OffPolicyTrainer
+from eps_torchrl.training.config import RecipeConfig, register_schema
+from eps_torchrl.training.factories import make_collector, make_replay_buffer, make_sac_updater
+from eps_torchrl.training.loop import MetricLog, Run
 from eps_torchrl.training.run import (
     BuiltRun,
     believed_world_results,
-    eval_env_factory,
     finish_run,
     loop_settings,
-    make_collector,
-    make_replay_buffer,
-    make_sac,
-    make_training_env,
+    make_evaluator,
     prepare_run,
     run_cli,
+    sac_settings,
 )
 
 register_schema()
 SAC_RESUME_KEYS = ("method", "domain", "seed", "world", "sac", "collect")
 
 
-def build_sac_run(cfg: DictConfig) -> BuiltRun:
-    """Builds the parts and the trainer of one run, untrained (``.run()`` trains and finishes)."""
-    setup = prepare_run(cfg)
-    layout = setup.layout
-    env = make_training_env(cfg, layout)  # batched, exploring starts
-    updater = make_sac(cfg, env)  # SACLoss (TanhNormal actor, twin Q, learned alpha) + Adam
+def build(cfg: DictConfig) -> BuiltRun:
+    """Every part of one run, untrained; :func:`train` runs the loop, ``finish`` writes the outputs."""
+    setup = prepare_run(cfg, RecipeConfig)  # checks, seeds, logger, the checkpoint to resume
+    domain = setup.domain
+
+    # The env: batched, exploring starts (world=human: her believed dynamics).
+    env = domain.make_env(cfg.collect.num_envs, cfg.seed, world=cfg.world,
+                          exploring_starts=cfg.collect.exploring_starts, device=cfg.device)
+    # SAC: TanhNormal actor (categorical for one-hot actions), twin Q, learned alpha, Adam.
+    updater = make_sac_updater(env, **sac_settings(cfg))
     policy = updater.loss.actor_network  # shares its parameters with the loss: updates act at once
 
-    trainer = OffPolicyTrainer(
-        collector=make_collector(env, policy, cfg),
-        buffer=make_replay_buffer(cfg),
-        updater=updater,
-        policy=policy,
-        eval_env_fn=eval_env_factory(cfg, layout),
-        settings=loop_settings(cfg),
-        run_dir=setup.run_dir,
-        logger=setup.logger,
-        config=setup.config,
-    )
+    # The collector and the replay buffer ([time, env] storage), then the run the loop steps.
+    collector = make_collector(env, policy, cfg.collect.frames_per_batch, cfg.collect.init_random_frames,
+                               cfg.device)
+    buffer = make_replay_buffer(cfg.sac.buffer_size, cfg.sac.batch_size, cfg.device)
+    run = Run(collector=collector, buffer=buffer, updater=updater, policy=policy,
+              evaluator=make_evaluator(domain, cfg.eval.episodes, cfg.eval.seed, cfg.device),
+              settings=loop_settings(cfg), run_dir=setup.run_dir, log=MetricLog(setup.logger),
+              config=setup.config)
 
-    def finish() -> dict:
-        extra = believed_world_results(trainer, cfg, layout, setup.run_dir) if cfg.world == "human" else {}
-        measure = None
-        if isinstance(layout, Layout):  # scored by her, as EPS is; driving has its own raters
-            human = make_human(layout)
-            extra["measured_with"] = human.name
-            measure = partial(explicability, human)
-        return finish_run(trainer, setup, cfg, extra, measure)
+    def finish() -> dict[str, Any]:
+        extra = (believed_world_results(run, domain, cfg.eval.episodes, cfg.eval.seed, setup.run_dir, cfg.device)
+                 if cfg.world == "human" else {})
+        her = domain.default_human()  # scored by her, as EPS is (None: a domain without one)
+        if her is None:
+            return finish_run(run, setup, cfg, extra)
+        extra["measured_with"] = her.name
+        return finish_run(run, setup, cfg, extra, partial(explicability, her))
 
-    return BuiltRun(trainer, setup, SAC_RESUME_KEYS, finish)
+    return BuiltRun(run, setup, SAC_RESUME_KEYS, finish)
 
 
-def train_sac(cfg: DictConfig) -> dict:
-    """Builds the parts, trains (or resumes) and writes the run's outputs."""
-    return build_sac_run(cfg).run()
+def train(run: Run) -> None:
+    """The loop, to the frame budget (a resumed run continues where it stopped)."""
+    bar = run.progress_bar()
+    for batch in run.batches():
+        metrics = run.absorb(batch)  # count the frames; into the buffer
+        metrics.update(run.update(run.updates_due(batch)))  # SAC updates on sampled batches
+        run.record(metrics)  # log; evaluate when due
+        if run.checkpoint_due():
+            run.save()
+        run.show(bar, batch)
+    bar.close()
+
+
+def train_sac(cfg: DictConfig) -> dict[str, Any]:
+    """Builds, resumes if asked, trains and writes the run's outputs; returns eval.json's content."""
+    built = build(cfg)
+    built.resume_if_asked()
+    train(built.run)
+    return built.finish()
 
 
 @hydra.main(config_path="../configs", config_name="sac", version_base="1.3")

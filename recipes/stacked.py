@@ -22,27 +22,27 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from drlhp import TASK_WEIGHT as DRLHP_WEIGHT
-from eps_sac import TASK_WEIGHT as EPS_WEIGHT
+import drlhp
+import eps_sac
+import sac
 from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
-from sac import build_sac_run
 
 from eps_torchrl.training.checkpoint import CheckpointError
 from eps_torchrl.training.config import ConfigError
 from eps_torchrl.training.group import GroupError, RunGroup
-from eps_torchrl.training.preference_run import build_preference_run, summary_line
+from eps_torchrl.training.preference_outputs import summary_line
 from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.stacked_sac import StackedSACError
 from eps_torchrl.utils.cpu import BF16_MODES, cpu_record, resolve_bf16
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 BUILDERS: dict[str, Callable[[DictConfig], BuiltRun]] = {
-    "eps_sac": lambda cfg: build_preference_run(cfg, EPS_WEIGHT),
-    "drlhp": lambda cfg: build_preference_run(cfg, DRLHP_WEIGHT),
-    "sac": build_sac_run,
+    "eps_sac": eps_sac.build,
+    "drlhp": drlhp.build,
+    "sac": sac.build,
 }
 
 

@@ -7,6 +7,7 @@ Test modules import from here (``from helpers import ...``), never from one anot
 from __future__ import annotations
 
 import importlib.util
+from dataclasses import dataclass
 import sys
 import tempfile
 from collections.abc import Iterator, Mapping
@@ -129,19 +130,32 @@ def filled_buffer(frames: int = 2000, transform=None) -> TensorDictReplayBuffer:
     return buffer
 
 
-def shaped_sample(cfg: DictConfig, task_weight: float, batch: int = 64):
+@dataclass
+class PreferenceParts:
+    """What a preference recipe's ``build`` made, by name."""
+
+    buffer: Any
+    shaping: Any
+    learner: Any
+    domain: Any
+    built: Any
+
+
+def preference_parts(cfg: DictConfig) -> PreferenceParts:
+    """The parts the EPS or DRLHP recipe builds for ``cfg`` (untrained; its run_dir is made)."""
+    built = load_recipe("drlhp" if cfg.method == "drlhp" else "eps_sac").build(cfg)
+    learner = built.run.preferences
+    return PreferenceParts(built.run.buffer, learner.shaping, learner, built.setup.domain, built)
+
+
+def shaped_sample(cfg: DictConfig, batch: int = 64):
     """A preference recipe's shaping buffer filled with 4 x 20 seeded random steps of its
     domain: returns a sampled batch and the normalised ``u`` of its state-actions (flat)."""
-    from eps_torchrl.envs import make_navigation
-    from eps_torchrl.training.config import validate
-    from eps_torchrl.training.preference_setup import build_preference_parts
-
-    layout = validate(cfg)
-    parts = build_preference_parts(cfg, layout, task_weight=task_weight)
-    env = make_navigation(layout, batch_size=4, seed=0)
+    parts = preference_parts(cfg)
+    env = parts.domain.make_env(4, 0)
     torch.manual_seed(0)
     parts.buffer.extend(env.rollout(20, break_when_any_done=False))  # [env, time]: stored [time, env]
     assert parts.buffer.storage.shape == (20, 4)
     sample = parts.buffer.sample(batch)
-    u = parts.shaping.normalizer(parts.shaping.surrogate(sample["observation"], sample["action"]))
+    u = parts.shaping.normalizer(parts.shaping.surrogate_u(sample.select("observation", "action")))
     return sample, u.reshape(-1)

@@ -29,7 +29,7 @@ def test_tiny_drlhp_run_learns_a_bradley_terry_ensemble_without_dynamics(tmp_pat
     assert result["bound"] == "none"  # auto: no r_A in its reward
     assert 0.0 <= result["preference_accuracy"] <= 1.0
     assert len(PreferenceDataset.load(tmp_path / "preferences.npz")) == 40
-    hook = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
+    hook = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=False)["preferences"]
     assert hook["dynamics"] is None  # Bradley-Terry needs no T^_A
     assert all(v.shape[0] == 3 for k, v in hook["reward"].items() if "weight" in k)  # 3 members stacked
 
@@ -37,7 +37,7 @@ def test_tiny_drlhp_run_learns_a_bradley_terry_ensemble_without_dynamics(tmp_pat
 def test_drlhp_trains_on_the_learned_reward_alone(tmp_path: Path) -> None:
     """A sampled batch's reward is lam * u_norm: the task reward does not enter it."""
     cfg = config(tmp_path)
-    sample, u = shaped_sample(cfg, drlhp.TASK_WEIGHT)
+    sample, u = shaped_sample(cfg)
     torch.testing.assert_close(sample["next", "reward"].squeeze(-1), cfg.lam * u)
     assert not torch.allclose(sample["next", "reward"], sample["next", "task_reward"])
 

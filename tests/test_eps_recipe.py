@@ -7,12 +7,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import load_recipe, shaped_sample, tiny_config
+from helpers import load_recipe, preference_parts, shaped_sample, tiny_config
 
 from eps_torchrl.preferences import PreferenceDataset
 from eps_torchrl.training.checkpoint import CheckpointError, restore_replay_buffer
 from eps_torchrl.training.config import resolved_bound, validate
-from eps_torchrl.training.preference_setup import build_preference_parts
 from eps_torchrl.training.trained import load_trained_preferences
 from eps_torchrl.transforms.reshaped_reward import SURROGATE
 
@@ -57,7 +56,7 @@ def test_preferences_bf16_fits_in_bf16_and_a_checkpoint_resumes_either_way(tmp_p
     assert 0.0 <= bf16["preference_accuracy"] <= 1.0
     fp32_dir, fp32 = finished["learned"]
     assert fp32["preferences_bf16"] is False
-    hooks = {name: torch.load(run / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
+    hooks = {name: torch.load(run / "checkpoints" / "last.pt", weights_only=False)["preferences"]
              for name, run in (("bf16", tmp_path / "bf16"), ("fp32", fp32_dir))}
     weights = [next(v for k, v in hooks[name]["reward"].items() if k.endswith("weight"))
                for name in ("bf16", "fp32")]
@@ -75,18 +74,15 @@ def test_oracle_mode_learns_nothing_and_reports_no_accuracy(finished) -> None:
     assert not (run / "preferences.npz").exists()
 
 
-def test_the_oracle_gives_a_transition_one_u_on_every_sample() -> None:
+def test_the_oracle_gives_a_transition_one_u_on_every_sample(tmp_path: Path) -> None:
     """The oracle's Monte-Carlo ``u_H`` is drawn once per transition, when it is stored, so every
     sample of a transition gets the same ``r~`` (not a new draw per sample)."""
-    from eps_torchrl.envs import make_navigation
-
-    cfg = config(Path("unused"), "oracle=true")
-    layout = validate(cfg)
-    parts = build_preference_parts(cfg, layout, task_weight=eps.TASK_WEIGHT)
+    cfg = config(tmp_path, "oracle=true")
+    parts = preference_parts(cfg)
     torch.manual_seed(0)
-    parts.buffer.extend(make_navigation(layout, batch_size=4, seed=0).rollout(30, break_when_any_done=False))
+    parts.buffer.extend(parts.domain.make_env(4, 0).rollout(30, break_when_any_done=False))
     assert parts.buffer.storage.shape == (30, 4)  # [time, env], as a run stores it
-    parts.shaping.refit(parts.hook.raw.sample(64))
+    parts.shaping.refit(parts.learner.raw.sample(64))
     rewards = {}
     for seed in range(3):
         torch.manual_seed(seed)
@@ -97,19 +93,19 @@ def test_the_oracle_gives_a_transition_one_u_on_every_sample() -> None:
     assert len(rewards) > 64 and all(len(found) == 1 for found in rewards.values())
     storage = parts.buffer.storage
     data = storage[: storage.shape[0]].reshape(-1)
-    exact = parts.human.oracle_surrogate(data["observation"], data["action"], samples=8192)
+    exact = parts.learner.labeler.oracle_surrogate(data["observation"], data["action"], samples=8192)
     assert (data[SURROGATE] - exact).abs().max() < 1.0  # 1,024 draws: near the exact value
 
 
 def test_a_finished_run_rebuilds_its_learned_preference_model(tmp_path: Path, finished) -> None:
     learned, oracle = finished["learned"][0], finished["oracle"][0]
     trained = load_trained_preferences(learned)
-    saved = torch.load(learned / "checkpoints" / "last.pt", weights_only=False)["hooks"]["0"]
+    saved = torch.load(learned / "checkpoints" / "last.pt", weights_only=False)["preferences"]
     for key, value in saved["reward"].items():
-        assert torch.equal(trained.hook.reward.state_dict()[key], value), key
+        assert torch.equal(trained.model.reward.state_dict()[key], value), key
     pairs, labels = PreferenceDataset.load(learned / "preferences.npz").trainable()
     with torch.no_grad():
-        logits = trained.hook.logits(pairs)
+        logits = trained.logits(pairs)
     assert logits.shape[0] == labels.shape[0] and torch.isfinite(logits).all()
     with pytest.raises(CheckpointError, match="learned no preference model"):
         load_trained_preferences(oracle)
@@ -127,8 +123,8 @@ def test_eps_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
         assert resumed[key] == full[key], key
     a = torch.load(tmp_path / "full" / "checkpoints" / "last.pt", weights_only=False)
     b = torch.load(half / "checkpoints" / "last.pt", weights_only=False)
-    for key, value in a["hooks"]["0"]["reward"].items():
-        assert torch.equal(value, b["hooks"]["0"]["reward"][key]), key
+    for key, value in a["preferences"]["reward"].items():
+        assert torch.equal(value, b["preferences"]["reward"][key]), key
 
 
 def test_the_stored_u_follows_u_hat_and_an_older_buffer_gets_it_on_resume(tmp_path: Path) -> None:
@@ -136,13 +132,13 @@ def test_the_stored_u_follows_u_hat_and_an_older_buffer_gets_it_on_resume(tmp_pa
     checkpoint whose buffer predates the stored ``u`` gets it computed when it resumes."""
     once = "preferences.queries=20"  # one fit, at frame 200: the resumed frames refit nothing
     cfg = config(tmp_path / "check", once)
-    parts = build_preference_parts(cfg, validate(cfg), task_weight=eps.TASK_WEIGHT)
+    parts = preference_parts(cfg)
 
     def stored_and_expected(state: dict) -> tuple[torch.Tensor, torch.Tensor]:
-        parts.hook.reward.load_state_dict(state["hooks"]["0"]["reward"])
+        parts.learner.model.reward.load_state_dict(state["preferences"]["reward"])
         storage = restore_replay_buffer(state).storage
         data = storage[: storage.shape[0]].reshape(-1)
-        return data[SURROGATE], parts.shaping.surrogate(data["observation"], data["action"])
+        return data[SURROGATE], parts.shaping.surrogate_u(data)
 
     eps.train_eps(config(tmp_path / "run", "frames=300", once))
     path = tmp_path / "run" / "checkpoints" / "last.pt"
@@ -191,9 +187,8 @@ def test_the_task_reward_bound_reaches_the_sampled_reward(tmp_path: Path) -> Non
     for steps in ("nonterminal", "all"):
         cfg = config(tmp_path / steps, "lam=2.0", "preferences.bound=task_reward",
                      f"preferences.bound_steps={steps}")
-        parts = build_preference_parts(cfg, validate(cfg), task_weight=eps.TASK_WEIGHT)
-        assert parts.shaping.bound_steps == steps
-        sample, u = shaped_sample(cfg, eps.TASK_WEIGHT)
+        assert preference_parts(cfg).shaping.bound_steps == steps
+        sample, u = shaped_sample(cfg)
         task = sample["next", "task_reward"].squeeze(-1)
         assert not sample["next", "terminated"].any()
         assert (u > task).any() and (u < task).any()  # the bound acts on some steps, not all

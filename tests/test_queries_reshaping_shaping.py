@@ -28,7 +28,7 @@ from eps_torchrl.preferences import (
     sample_pairs,
     segment_buffer,
 )
-from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward
+from eps_torchrl.transforms import AffineRewardNormalizer, ReshapedReward, as_surrogate
 from eps_torchrl.transforms.reshaped_reward import SURROGATE
 
 
@@ -76,8 +76,13 @@ def test_selectors_pick_what_they_promise() -> None:
         DisagreementSelector(lambda c: mean_uncertain)(candidates, 1)
 
 
-def surrogate_of(scale: float, shift: float):
+def fn_of(scale: float, shift: float):
     return lambda obs, action: scale * (obs[..., 0] - obs[..., 1]) + shift
+
+
+def surrogate_of(scale: float, shift: float):
+    """A surrogate ``u = scale * (x - y) + shift`` as the TensorDictModule ReshapedReward takes."""
+    return as_surrogate(fn_of(scale, shift))
 
 
 def test_reshaped_reward_is_made_at_sample_time_from_u_stored_on_insert() -> None:
@@ -86,12 +91,12 @@ def test_reshaped_reward_is_made_at_sample_time_from_u_stored_on_insert() -> Non
     raw = buffer.storage[: len(buffer)].reshape(-1)
     # Each transition's u was stored when it entered the buffer; the task reward is untouched.
     stored = raw[SURROGATE]
-    assert torch.equal(stored, surrogate_of(1.0, 0.0)(raw["observation"], raw["action"]))
+    assert torch.equal(stored, fn_of(1.0, 0.0)(raw["observation"], raw["action"]))
     assert "task_reward" not in buffer.storage[: len(buffer)]["next"].keys()
     shaping.refit(raw)
     torch.manual_seed(1)
     sample = buffer.sample()
-    u = shaping.normalizer(surrogate_of(1.0, 0.0)(sample["observation"], sample["action"]))
+    u = shaping.normalizer(fn_of(1.0, 0.0)(sample["observation"], sample["action"]))
     assert torch.allclose(sample["next", "reward"],
                           sample["next", "task_reward"] + 2.0 * u.unsqueeze(-1), atol=1e-5)
     # Swap the surrogate: the stored u is refreshed, and the next sample uses it (no stale rewards).
@@ -102,7 +107,7 @@ def test_reshaped_reward_is_made_at_sample_time_from_u_stored_on_insert() -> Non
     shaping.refit(buffer.storage[: len(buffer)].reshape(-1))
     torch.manual_seed(1)
     again = buffer.sample()
-    u = shaping.normalizer(surrogate_of(-1.0, 0.0)(again["observation"], again["action"]))
+    u = shaping.normalizer(fn_of(-1.0, 0.0)(again["observation"], again["action"]))
     assert torch.allclose(again["next", "reward"], again["next", "task_reward"] + 2.0 * u.unsqueeze(-1),
                           atol=1e-5)
     assert not torch.allclose(again["next", "reward"], sample["next", "reward"])
@@ -114,9 +119,9 @@ def test_reshaped_reward_is_made_at_sample_time_from_u_stored_on_insert() -> Non
 
     def counted(obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         calls.append(obs.shape[:-1].numel())
-        return surrogate_of(-1.0, 0.0)(obs, act)
+        return fn_of(-1.0, 0.0)(obs, act)
 
-    shaping.surrogate = counted
+    shaping.surrogate = as_surrogate(counted)
     for _ in range(5):
         buffer.sample()
     assert calls == []
@@ -136,7 +141,7 @@ def test_refresh_rewrites_the_stored_u_of_a_full_buffer_that_has_wrapped() -> No
     shaping.refresh(buffer.storage)
     data = buffer.storage[: buffer.storage.shape[0]].reshape(-1)
     assert data.shape[0] == 800
-    torch.testing.assert_close(data[SURROGATE], surrogate_of(-3.0, 5.0)(data["observation"], data["action"]))
+    torch.testing.assert_close(data[SURROGATE], fn_of(-3.0, 5.0)(data["observation"], data["action"]))
 
 
 def test_affine_normalisation_keeps_lambda_meaning_across_refits() -> None:
@@ -149,7 +154,7 @@ def test_affine_normalisation_keeps_lambda_meaning_across_refits() -> None:
     assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
     keep = ~raw["next", "terminated"].squeeze(-1)  # the statistics' steps (the default)
     assert 0 < int(keep.sum()) < keep.numel()  # random D1 actions end some episodes
-    u = a.normalizer(surrogate_of(1.0, 0.0)(raw["observation"], raw["action"]))[keep]
+    u = a.normalizer(fn_of(1.0, 0.0)(raw["observation"], raw["action"]))[keep]
     task = raw["next", "reward"].squeeze(-1)[keep]
     assert u.mean().item() == pytest.approx(task.mean().item(), abs=1e-3)
     assert u.std().item() == pytest.approx(task.std().item(), rel=1e-3)
@@ -165,7 +170,7 @@ def test_center_normalisation_has_zero_mean_whatever_the_task_reward() -> None:
     a.refit(raw)
     b.refit(raw)
     assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
-    raw_u = surrogate_of(3.0, 0.0)(raw["observation"], raw["action"])
+    raw_u = fn_of(3.0, 0.0)(raw["observation"], raw["action"])
     u = a.normalizer(raw_u)
     assert u[~raw["next", "terminated"].squeeze(-1)].mean().item() == pytest.approx(0.0, abs=1e-4)
     assert raw["next", "reward"].mean().item() > 3.0  # so "shift" would have moved it there
@@ -182,7 +187,7 @@ def test_shift_normalisation_keeps_the_learned_scale_and_absorbs_constants() -> 
     b.refit(raw)
     assert a.normalizer.spread == "shift"
     assert torch.allclose(a.shaped_reward(raw), b.shaped_reward(raw), atol=1e-4)
-    raw_u = surrogate_of(3.0, 0.0)(raw["observation"], raw["action"])
+    raw_u = fn_of(3.0, 0.0)(raw["observation"], raw["action"])
     u = a.normalizer(raw_u)
     keep = ~raw["next", "terminated"].squeeze(-1)
     task = raw["next", "reward"].squeeze(-1)
@@ -202,7 +207,7 @@ def test_normaliser_statistics_skip_the_terminal_steps_a_saturated_surrogate_mis
     terminal[::20] = True  # one step in 20 enters the goal
     raw["next", "terminated"] = terminal
     raw["next", "reward"] = torch.where(terminal, torch.tensor(100.0), torch.tensor(-1.0))
-    surrogate = lambda obs, action: -torch.ones(obs.shape[:-1])  # noqa: E731  (u = r_A off the goal)
+    surrogate = as_surrogate(lambda obs, action: -torch.ones(obs.shape[:-1]))  # u = r_A off the goal
     default = ReshapedReward(surrogate, lam=1.0)
     everywhere = ReshapedReward(surrogate, lam=1.0, normalizer=AffineRewardNormalizer("shift", "all"))
     default.refit(raw)
@@ -236,7 +241,7 @@ def test_task_reward_bound_caps_u_at_r_a_so_a_wall_or_a_loop_earns_no_more_than_
     raw["next", "reward"] = torch.full_like(raw["next", "reward"], -1.0)  # a standing step's r_A
     raw["next", "terminated"] = torch.zeros_like(raw["next", "terminated"])  # steps that go on
     wall = raw["observation"][:, 0] > 3.5  # where the learned u is wrong
-    surrogate = lambda obs, act: torch.where(obs[..., 0] > 3.5, 4.0, -3.0)  # noqa: E731
+    surrogate = as_surrogate(lambda obs, act: torch.where(obs[..., 0] > 3.5, 4.0, -3.0))
     free = ReshapedReward(surrogate, lam=3.0)
     bounded = ReshapedReward(surrogate, lam=3.0, bound="task_reward")
     for shaping in (free, bounded):
@@ -262,7 +267,7 @@ def test_the_bound_leaves_episode_ending_steps_uncapped_unless_told() -> None:
     pit[::20], goal[10::20] = True, True
     raw["next", "terminated"] = (pit | goal).unsqueeze(-1)
     raw["next", "reward"] = torch.where(pit, -100.0, torch.where(goal, 100.0, -1.0)).unsqueeze(-1)
-    surrogate = lambda obs, act: torch.where(obs[..., 0] > 3.5, 4.0, -3.0)  # noqa: E731
+    surrogate = as_surrogate(lambda obs, act: torch.where(obs[..., 0] > 3.5, 4.0, -3.0))
     free = ReshapedReward(surrogate, lam=2.0)
     default = ReshapedReward(surrogate, lam=2.0, bound="task_reward")
     every = ReshapedReward(surrogate, lam=2.0, bound="task_reward", bound_steps="all")

@@ -1,23 +1,21 @@
-"""The reshaped reward through the preference hook: after each query / refit round of learned EPS,
+"""The reshaped reward through the preference learner: after each query / refit round of learned EPS,
 every stored ``u`` is the current ``u^_H``, the normaliser is refit on it, and a buffer sample's
 reward is ``r_A + lam * u_norm`` (capped at ``r_A`` on non-terminal steps) from the current model."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import pytest
 import torch
-from helpers import REPO
+from helpers import REPO, PreferenceParts, preference_parts
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.envs.layout import Layout
-from eps_torchrl.training.config import register_schema, resolved_bound, validate
-from eps_torchrl.training.preference_setup import PreferenceParts, build_preference_parts
+from eps_torchrl.training.config import register_schema, resolved_bound
 from eps_torchrl.transforms.reshaped_reward import SURROGATE
 
 # TINY_EPS: the EPS recipe's tiny budget, copied from tests/test_eps_recipe.py's TINY until it moves
@@ -42,18 +40,11 @@ HEADINGS_TO = torch.tensor([[3.5, 4.5], [5.5, 5.5], [0.0, 0.0], [0.0, 0.0]])
 STEERED = torch.tensor([True, True, False, False])
 
 
-@dataclass
-class Trainer:
-    """What the hook reads of the off-policy trainer: the frames collected so far."""
-
-    frames: int
-
-
-def eps_config(*overrides: str) -> DictConfig:
+def eps_config(run_dir, *overrides: str) -> DictConfig:
     """The tiny learned-EPS config (``configs/eps_sac.yaml``), lambda 2, a 3-member ``u^_H``."""
     register_schema()
     with initialize_config_dir(config_dir=str(REPO / "configs"), version_base="1.3"):
-        return compose("eps_sac", overrides=[*TINY_EPS, "run_dir=unused", f"lam={LAM}",
+        return compose("eps_sac", overrides=[*TINY_EPS, f"run_dir={run_dir}", f"lam={LAM}",
                                              f"preferences.members={MEMBERS}", *overrides])
 
 
@@ -95,7 +86,7 @@ def stored(parts: PreferenceParts) -> TensorDict:
 @torch.no_grad()
 def current_u(parts: PreferenceParts, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     """``u^_H(s, a)`` now: the mean of the reward ensemble's members (pessimism 0)."""
-    members = parts.reward.predict(obs, action)[0]
+    members = parts.learner.model.reward.predict(obs, action)[0]
     assert members.shape[-1] == MEMBERS
     return members.mean(-1)
 
@@ -136,15 +127,14 @@ def assert_round_is_current(parts: PreferenceParts, refits: list[TensorDict]) ->
 
 
 def test_two_refit_rounds_leave_no_stale_u_and_shape_with_the_current_model(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
     """After each of two query/refit rounds, stored u, normaliser and sampled rewards follow the new u^_H."""
-    cfg = eps_config()
+    cfg = eps_config(tmp_path)
     assert resolved_bound(cfg) == "task_reward" and not cfg.oracle  # preferences.bound=auto, learned EPS
     assert cfg.preferences.pessimism == 0 and cfg.preferences.normalizer == "shift"  # u = the ensemble mean
-    torch.manual_seed(0)
-    layout = validate(cfg)
-    parts = build_preference_parts(cfg, layout, task_weight=1.0)
-    schedule, hook = parts.hook.schedule, parts.hook
+    parts = preference_parts(cfg)  # seeds torch with cfg.seed = 0 before building
+    layout = parts.domain.layout
+    schedule, hook = parts.learner.schedule, parts.learner
     assert parts.shaping.lam == LAM and parts.shaping.bound_steps == "nonterminal"
     refits: list[TensorDict] = []
     refit = parts.shaping.refit
@@ -162,17 +152,17 @@ def test_two_refit_rounds_leave_no_stale_u_and_shape_with_the_current_model(
     torch.testing.assert_close(data[SURROGATE], current_u(parts, data["observation"], data["action"]),
                                **U_TOL)  # u stored on insert, from the untrained u^_H
 
-    hook(Trainer(frames=schedule.start_after), batches[-1])  # round 1: query, fit u^_H, refresh, refit
+    hook.step(batches[-1], schedule.start_after)  # round 1: query, fit u^_H, refresh, refit
     assert len(refits) == 1 and len(hook.dataset) == schedule.pairs_per_query
     first = assert_round_is_current(parts, refits)
 
     batches.append(collector.collect(20))
     parts.buffer.extend(batches[-1])
-    hook(Trainer(frames=schedule.start_after + schedule.query_every // 2), batches[-1])  # T^_A only
+    hook.step(batches[-1], schedule.start_after + schedule.query_every // 2)  # T^_A only
     assert len(refits) == 1 and len(hook.dataset) == schedule.pairs_per_query
     batches.append(collector.collect(20))
     parts.buffer.extend(batches[-1])
-    hook(Trainer(frames=schedule.start_after + schedule.query_every), batches[-1])  # round 2
+    hook.step(batches[-1], schedule.start_after + schedule.query_every)  # round 2
     assert len(refits) == 2 and len(hook.dataset) == 2 * schedule.pairs_per_query
     second = assert_round_is_current(parts, refits)
 

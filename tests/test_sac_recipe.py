@@ -147,7 +147,7 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
         (["sac.updater=fastest"],
          "sac.updater='fastest' is not allowed; allowed: ['auto', 'torchrl', 'stacked']"),
         (["domain=highway", "sac.updater=stacked"],
-         "sac.updater='stacked' is not allowed on the driving domain"),
+         "sac.updater='stacked' is not allowed on domain=highway"),
         (["sac.updater=stacked", "sac.compile=aot_eager"],
          "sac.compile='aot_eager' is not allowed with sac.updater=stacked"),
         (["sac.bf16=fast"], "sac.bf16='fast' is not allowed; allowed: ['auto', 'on', 'off']"),
@@ -192,11 +192,8 @@ def test_corrupt_checkpoint_is_refused_and_left_alone(tmp_path: Path) -> None:
 
 def test_human_expected_policy_learns_in_her_believed_world(tmp_path: Path) -> None:
     from eps_torchrl.humans import BeliefMotion
-    from eps_torchrl.training.config import validate
-    from eps_torchrl.training.run import make_training_env
-
     cfg = config(tmp_path, "world=human", "method=expected")
-    assert isinstance(make_training_env(cfg, validate(cfg)).world.motion, BeliefMotion)
+    assert isinstance(sac.build(cfg).run.collector.env.world.motion, BeliefMotion)
     result = sac.train_sac(cfg)
     assert result["method"] == "expected" and result["world"] == "human"
     assert set(result["believed_world"]) >= {"return_mean", "success_rate"}

@@ -19,8 +19,7 @@ from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.group import GroupError, RunGroup
-from eps_torchrl.training.preference_run import build_preference_run
-from eps_torchrl.training.stacked_sac import LoneStackedUpdater, StackedSACError, StackedSACUpdater
+from eps_torchrl.training.stacked_sac import FusedSACUpdater, StackedSACError, StackedSACUpdater
 from eps_torchrl.utils import cpu as cpu_module
 from eps_torchrl.utils.cpu import native_bf16
 
@@ -96,7 +95,7 @@ def test_fused_adam_tracks_the_recipe_update_to_rounding() -> None:
 
 def test_lone_stacked_updater_is_the_recipe_update_and_keeps_its_checkpoint_format() -> None:
     alone, inner = updater(0), updater(0)
-    lone = LoneStackedUpdater(inner, fused_adam=False)
+    lone = FusedSACUpdater(inner, fused_adam=False)
     for i in range(3):
         torch.manual_seed(100 + i)
         expected = alone(batch(i))
@@ -109,7 +108,7 @@ def test_lone_stacked_updater_is_the_recipe_update_and_keeps_its_checkpoint_form
     assert torch.equal(actor(obs.clone())["loc"], alone.loss.actor_network(obs.clone())["loc"])
     state = lone.state_dict()  # the recipe's own format, Adam state included
     assert state.keys() == alone.state_dict().keys()
-    again = LoneStackedUpdater(updater(5), fused_adam=False)
+    again = FusedSACUpdater(updater(5), fused_adam=False)
     again.load_state_dict(state)
     torch.manual_seed(9)
     expected = alone(batch(9))
@@ -158,7 +157,7 @@ def test_unstackable_members_are_refused_by_name() -> None:
                          ids=["learned", "oracle"])  # oracle: slow, the same path as learned
 def test_a_group_of_one_is_the_run_alone(tmp_path: Path, kind: tuple[str, ...]) -> None:
     alone = eps.train_eps(config(tmp_path / "alone", "frames=400", "sac.updater=torchrl", *kind))
-    group = RunGroup([build_preference_run(config(tmp_path / "member", "frames=400", *kind), eps.TASK_WEIGHT)],
+    group = RunGroup([eps.build(config(tmp_path / "member", "frames=400", *kind))],
                      tmp_path / "group.pt", presample=False, fused_adam=False)
     group.train()
     (member,) = group.finish()
@@ -178,9 +177,9 @@ def test_a_lone_stacked_run_is_a_default_group_of_one(tmp_path: Path, bf16: str)
     ``sac.bf16=on`` alone is a group of one with ``bf16=True``."""
     alone = eps.train_eps(config(tmp_path / "alone", "frames=400", f"sac.bf16={bf16}"))
     assert alone["sac_updater"] == "stacked" and alone["sac_bf16"] is (bf16 == "on")
-    run = build_preference_run(config(tmp_path / "member", "frames=400"), eps.TASK_WEIGHT)
+    run = eps.build(config(tmp_path / "member", "frames=400"))
     group = RunGroup([run], tmp_path / "group.pt", bf16=bf16 == "on")  # UserWarnings: ignored in pyproject
-    assert isinstance(run.trainer.updater, SACUpdater)
+    assert isinstance(run.run.updater, SACUpdater)
     group.train()
     (member,) = group.finish()
     for key in ("return_mean", "explicability", "preference_accuracy", "updates", "sac_updater", "sac_bf16"):
@@ -190,9 +189,8 @@ def test_a_lone_stacked_run_is_a_default_group_of_one(tmp_path: Path, bf16: str)
 
 
 def group_of_two(root: Path, frames: int) -> RunGroup:
-    return RunGroup([build_preference_run(config(root / "a", "lam=0.5", f"frames={frames}"), eps.TASK_WEIGHT),
-                     build_preference_run(config(root / "b", "lam=2", "seed=1", f"frames={frames}"),
-                                          eps.TASK_WEIGHT)], root / "group.pt")
+    return RunGroup([eps.build(config(root / "a", "lam=0.5", f"frames={frames}")),
+                     eps.build(config(root / "b", "lam=2", "seed=1", f"frames={frames}"))], root / "group.pt")
 
 
 def test_a_stopped_group_resumes_as_if_uninterrupted(tmp_path: Path) -> None:
@@ -206,7 +204,7 @@ def test_a_stopped_group_resumes_as_if_uninterrupted(tmp_path: Path) -> None:
     for name in ("a", "b"):
         a, b = actor_weights(tmp_path / "whole" / name), actor_weights(tmp_path / "half" / name)
         assert all(torch.equal(a[k], b[k]) for k in a), name
-    assert [t.frames for t in resumed.trainers] == [600, 600]
+    assert [t.frames for t in resumed.members] == [600, 600]
     # the members really differ (their own lam, seed and reward)
     a, b = actor_weights(tmp_path / "whole" / "a"), actor_weights(tmp_path / "whole" / "b")
     assert not all(torch.equal(a[k], b[k]) for k in a)
@@ -217,20 +215,20 @@ def test_a_group_resumes_when_its_folders_are_named_another_way(tmp_path: Path, 
     monkeypatch.chdir(tmp_path)  # the same folders, now relative
     again = group_of_two(Path("g"), 600)
     again.train()
-    assert [t.frames for t in again.trainers] == [600, 600]
-    assert [str(t.run_dir) for t in again.trainers] == ["g/a", "g/b"]
-    other = RunGroup([build_preference_run(config(Path("elsewhere"), "frames=600"), eps.TASK_WEIGHT)],
+    assert [t.frames for t in again.members] == [600, 600]
+    assert [str(t.run_dir) for t in again.members] == ["g/a", "g/b"]
+    other = RunGroup([eps.build(config(Path("elsewhere"), "frames=600"))],
                      Path("g") / "group.pt")
     with pytest.raises(CheckpointError, match="holds runs"):
         other.train()
 
 
 def test_runs_with_different_schedules_or_one_run_dir_are_refused(tmp_path: Path) -> None:
-    a = build_preference_run(config(tmp_path / "a"), eps.TASK_WEIGHT)
-    b = build_preference_run(config(tmp_path / "b", "eval.every=300"), eps.TASK_WEIGHT)
+    a = eps.build(config(tmp_path / "a"))
+    b = eps.build(config(tmp_path / "b", "eval.every=300"))
     with pytest.raises(GroupError, match="eval_every=300 .* eval_every=200"):
         RunGroup([a, b], tmp_path / "g.pt")
-    c = build_preference_run(config(tmp_path / "a", "lam=2"), eps.TASK_WEIGHT)
+    c = eps.build(config(tmp_path / "a", "lam=2"))
     with pytest.raises(GroupError, match="share a run_dir"):
         RunGroup([a, c], tmp_path / "g.pt")
 
@@ -291,7 +289,7 @@ def test_a_sac_group_logs_each_member_to_its_own_wandb_run(tmp_path: Path) -> No
 
 
 def test_bf16_on_a_cpu_without_bf16_instructions_warns(tmp_path: Path, monkeypatch) -> None:
-    run = build_preference_run(config(tmp_path / "a"), eps.TASK_WEIGHT)
+    run = eps.build(config(tmp_path / "a"))
     monkeypatch.setattr(cpu_module, "native_bf16", lambda: False)
     with pytest.warns(UserWarning, match="without bf16 instructions"):
         RunGroup([run], tmp_path / "g.pt", bf16=True)

@@ -40,7 +40,7 @@ def record_drive(policy: TensorDictModuleBase, domain: DrivingDomain, road: str,
     """RGB frames of one deterministic drive of ``policy`` on ``road`` (rendered off-screen)."""
     if not os.environ.get("XDG_RUNTIME_DIR"):  # SDL prints an error line without one (headless machines)
         os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="sdl-runtime-")
-    env = domain.make_env(road, num_envs=1, seed=seed)
+    env = domain.make_road_env(road, num_envs=1, seed=seed)
     scene = env.scenes[0]
     scene.render_mode = "rgb_array"
     td = env.reset()

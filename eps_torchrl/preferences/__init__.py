@@ -1,9 +1,18 @@
-"""Preference data: queries from the replay buffer, selectors, the persistent dataset, the models."""
+"""The preference pipeline in stages: segment pairs, selectors, the dataset, the models, the learner."""
 
 from eps_torchrl.preferences.dataset import (
     PreferenceDataError,
     PreferenceDataset,
     stack_pairs,
+)
+from eps_torchrl.preferences.learner import Labeler, PreferenceLearner, QuerySchedule, SegmentSampler
+from eps_torchrl.preferences.preference_model import (
+    BradleyTerryModel,
+    ExpectationModel,
+    PreferenceModel,
+    PreferenceModelError,
+    RewardFitter,
+    make_preference_model,
 )
 from eps_torchrl.preferences.queries import (
     DisagreementSelector,
@@ -15,9 +24,12 @@ from eps_torchrl.preferences.queries import (
     sample_pairs,
     segment_buffer,
 )
+from eps_torchrl.training.fit import bradley_terry_pair_logits, expectation_pair_logits
 
 __all__ = [
-    "DisagreementSelector", "EntropySelector", "PreferenceDataError", "PreferenceDataset",
-    "QuerySelector", "UniformSelector", "make_selector", "recent_segment_buffer", "sample_pairs",
-    "segment_buffer", "stack_pairs",
+    "BradleyTerryModel", "DisagreementSelector", "EntropySelector", "ExpectationModel", "Labeler",
+    "PreferenceDataError", "PreferenceDataset", "PreferenceLearner", "PreferenceModel", "PreferenceModelError",
+    "QuerySchedule", "QuerySelector", "RewardFitter", "SegmentSampler", "UniformSelector",
+    "bradley_terry_pair_logits", "expectation_pair_logits", "make_preference_model", "make_selector",
+    "recent_segment_buffer", "sample_pairs", "segment_buffer", "stack_pairs",
 ]

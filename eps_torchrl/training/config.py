@@ -14,8 +14,8 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from eps_torchrl.envs.highway.domain import DrivingDomain
-from eps_torchrl.envs.layout import Layout
+from eps_torchrl.envs.domain import Domain, load_domain
+from eps_torchrl.envs.layout import LayoutError
 from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
@@ -102,7 +102,7 @@ SELECTORS = ("uniform", "entropy", "disagreement")
 
 @dataclass
 class PreferenceConfig:
-    """Steps 2-4 of Algorithm 1 (see :class:`~eps_torchrl.training.preference_hook.PreferenceSchedule`)."""
+    """Steps 2-4 of Algorithm 1 (``eps_torchrl.preferences.PreferenceLearner``)."""
 
     segment_length: int = 10
     queries: int = 1500
@@ -135,38 +135,47 @@ BOUND_CHOICES = ("auto", *BOUNDS)
 SYNTHETIC_HUMANS = ("default", "unbiased")
 
 
-def is_driving(cfg: DictConfig) -> bool:
-    """Whether the config's domain is the driving one (``domain.kind``; navigation by default)."""
-    return cfg.domain.get("kind", "navigation") == "driving"
+def domain_of(cfg: DictConfig) -> Domain:
+    """The config's domain (``domain.kind: driving`` or a navigation layout); a ConfigError if bad."""
+    spec = OmegaConf.to_container(cfg.domain, resolve=True)
+    try:
+        domain = load_domain(spec)
+        domain.check_available()  # what the domain's envs need installed
+    except LayoutError:
+        raise
+    except (ValueError, ImportError) as err:
+        raise ConfigError(str(err)) from err
+    return domain
 
 
-def resolved_bound(cfg: DictConfig) -> str:
+def resolved_bound(cfg: DictConfig, domain: Domain | None = None) -> str:
     """The ``preferences.bound`` a run uses. ``"auto"`` is ``"task_reward"`` where ``R_H = r_A`` is
-    known: learned EPS (``r_A`` in its reward) labelled by a synthetic human of a navigation
-    domain (the appendix's footnote 1). Elsewhere it is ``"none"``: DRLHP, the driving raters (their
-    own ``R_H``), people labelling (``R_H`` unknown), and the oracle (its exact ``u_H`` needs no
-    guard against a fit's errors)."""
+    known: learned EPS (``r_A`` in its reward) labelled by a synthetic human of a domain whose
+    humans share the task's reward (the navigation grids; the appendix's footnote 1). Elsewhere it
+    is ``"none"``: DRLHP, the driving raters (their own ``R_H``), people labelling (``R_H``
+    unknown), and the oracle (its exact ``u_H`` needs no guard against a fit's errors)."""
     bound = cfg.preferences.bound
     if bound != "auto":
         return bound
-    navigation = not is_driving(cfg)
-    learned_eps = cfg.method == "eps" and not cfg.get("oracle", False)
+    domain = domain or domain_of(cfg)
+    learned_eps = cfg.task_weight > 0 and not cfg.get("oracle", False)
     synthetic = cfg.get("human", {}).get("kind", "default") in SYNTHETIC_HUMANS
-    return "task_reward" if navigation and learned_eps and synthetic else "none"
+    return "task_reward" if domain.human_reward_is_task_reward and learned_eps and synthetic else "none"
 
 
 SAC_UPDATERS = ("auto", "torchrl", "stacked")
 
 
-def resolved_updater(cfg: DictConfig) -> str:
+def resolved_updater(cfg: DictConfig, domain: Domain | None = None) -> str:
     """The ``sac.updater`` a run uses. ``"auto"`` is ``"stacked"`` (TorchRL SACLoss's losses as one
-    batched step with fused Adam, ``eps_torchrl.training.stacked_sac.LoneStackedUpdater``: 1.4-1.8x
-    cheaper) for continuous actions, and ``"torchrl"`` for the driving domain's discrete actions
-    (``DiscreteSACLoss`` does not stack) or with ``sac.compile`` (which compiles TorchRL's loss)."""
+    batched step with fused Adam, ``eps_torchrl.training.FusedSACUpdater``) for continuous
+    actions, and ``"torchrl"`` for discrete ones (``DiscreteSACLoss`` does not stack) or with
+    ``sac.compile`` (which compiles TorchRL's loss)."""
     update = cfg.sac.updater
     if update != "auto":
         return update
-    return "torchrl" if is_driving(cfg) or cfg.sac.compile else "stacked"
+    domain = domain or domain_of(cfg)
+    return "torchrl" if domain.discrete_actions or cfg.sac.compile else "stacked"
 
 
 WORLDS = ("agent", "human")
@@ -216,6 +225,8 @@ class PreferenceRecipeConfig(RecipeConfig):
     """Recipes that learn from a human: EPS and DRLHP."""
 
     lam: float = 1.0  # the reconciliation knob lambda >= 0
+    # weight of r_A in r~ = task_weight * r_A + lam * u_norm: 1 for EPS, 0 for DRLHP (u alone)
+    task_weight: float = 1.0
     human: HumanConfig = field(default_factory=HumanConfig)
     oracle: bool = False  # use the exact u_H instead of learning it
     preferences: PreferenceConfig = field(default_factory=PreferenceConfig)
@@ -239,10 +250,15 @@ def register_schema() -> None:
     ConfigStore.instance().store(name="policy_shaping_schema", node=PolicyShapingConfig)
 
 
+SCHEMAS = {"sac": RecipeConfig, "expected": RecipeConfig, "eps": PreferenceRecipeConfig,
+           "drlhp": PreferenceRecipeConfig, "policy_shaping": PolicyShapingConfig}
+
+
 def _schema_of(cfg: DictConfig) -> type:
-    if "lam" in cfg:
-        return PreferenceRecipeConfig
-    return PolicyShapingConfig if "drlhp_run" in cfg else RecipeConfig
+    """The schema of the config's ``method`` (each recipe's yaml sets it)."""
+    if cfg.method not in SCHEMAS:
+        raise ConfigError(f"method={cfg.method!r} is not allowed; allowed: {sorted(SCHEMAS)}")
+    return SCHEMAS[cfg.method]
 
 
 def _positive(key: str, value: Any, allow_zero: bool = False) -> None:
@@ -266,10 +282,13 @@ def _check_known_keys(cfg: DictConfig, schema: type, prefix: str = "") -> None:
             _check_known_keys(cfg[key], sub, f"{prefix}{key}.")
 
 
-def validate(cfg: DictConfig) -> Layout | DrivingDomain:
-    """Checks keys, ranges and consistency of a composed config; returns the parsed domain
-    (a navigation layout, or the driving domain when ``domain.kind`` is ``driving``)."""
-    _check_known_keys(cfg, _schema_of(cfg))
+def validate(cfg: DictConfig, schema: type | None = None) -> Domain:
+    """Checks keys, ranges and consistency of a composed config against ``schema`` (the recipe's;
+    by default the one of ``cfg.method``); returns the parsed domain."""
+    schema = schema or _schema_of(cfg)
+    _check_known_keys(cfg, schema)
+    preference = issubclass(schema, PreferenceRecipeConfig)
+    shaping = issubclass(schema, PolicyShapingConfig)
     if cfg.world not in WORLDS:
         raise ConfigError(f"world={cfg.world!r} is not allowed; allowed: {list(WORLDS)}")
     _positive("frames", cfg.frames)
@@ -316,9 +335,6 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
         raise ConfigError(f"sac.bf16={cfg.sac.bf16!r} is not allowed with sac.updater={update!r}; "
                           "allowed: sac.bf16=off, or the stacked step (sac.updater=auto or stacked, "
                           "continuous actions, no sac.compile)")
-    if cfg.sac.updater == "stacked" and is_driving(cfg):
-        raise ConfigError("sac.updater='stacked' is not allowed on the driving domain (discrete actions: "
-                          "DiscreteSACLoss does not stack); allowed: auto, torchrl")
     for key in ("episodes", "every"):
         _positive(f"eval.{key}", cfg.eval[key])
     _positive("checkpoint_every", cfg.checkpoint_every)
@@ -333,12 +349,14 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
             if run and not (run_folder(run) / name).is_file():
                 raise ConfigError(f"compare.{key}={run!r} is not allowed; allowed: a finished run folder "
                                   f"holding {name}")
-    if "drlhp_run" in cfg and cfg.human.kind not in ("default", "unbiased"):
+    if shaping and cfg.human.kind not in ("default", "unbiased"):
         raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed for policy shaping's measures; "
                           "allowed: 'default', 'unbiased'")
-    if "lam" in cfg:
+    if preference:
         if not cfg.lam >= 0:
             raise ConfigError(f"lam={cfg.lam} is not allowed; allowed: lambda >= 0")
+        if not cfg.task_weight >= 0:
+            raise ConfigError(f"task_weight={cfg.task_weight} is not allowed; allowed: >= 0 (1: EPS, 0: DRLHP)")
         if cfg.human.kind not in HUMAN_KINDS:
             raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed; allowed: {list(HUMAN_KINDS)}")
         web = cfg.human.web
@@ -372,9 +390,10 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
         if cfg.preferences.bound_steps not in STEPS:
             raise ConfigError(f"preferences.bound_steps={cfg.preferences.bound_steps!r} is not allowed; "
                               f"allowed: {list(STEPS)}")
-        if cfg.preferences.bound == "task_reward" and cfg.method != "eps":
+        if cfg.preferences.bound == "task_reward" and cfg.task_weight == 0:
             raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed for "
-                              f"method={cfg.method!r} (it needs r_A in the reward, R_H = r_A); allowed: 'none'")
+                              f"method={cfg.method!r} with task_weight=0 (it needs r_A in the reward, R_H = r_A); "
+                              "allowed: 'none'")
         if cfg.preferences.pessimism > 0 and cfg.preferences.members < 2:
             raise ConfigError("preferences.pessimism > 0 needs preferences.members >= 2")
         if cfg.preferences.bf16 not in BF16_MODES:
@@ -389,34 +408,27 @@ def validate(cfg: DictConfig) -> Layout | DrivingDomain:
         raise ConfigError(f"device={cfg.device!r} is not a torch device ({err})") from err
     if torch.device(cfg.device).type == "cuda" and not torch.cuda.is_available():
         raise ConfigError(f"device={cfg.device!r} is not available; allowed here: 'cpu'")
-    spec = OmegaConf.to_container(cfg.domain, resolve=True)
-    if isinstance(spec, dict) and spec.get("kind") == "driving":
-        return _driving_domain(cfg, spec)
-    return Layout.from_dict(spec)
+    return _check_domain(cfg, domain_of(cfg), preference, shaping)
 
 
-def _driving_domain(cfg: DictConfig, spec: dict) -> DrivingDomain:
-    """The driving domain's own checks: its config, the extra it needs, what it cannot do yet."""
-    try:
-        domain = DrivingDomain.from_dict(spec)
-    except ValueError as err:
-        raise ConfigError(str(err)) from err
-    try:
-        import highway_env  # noqa: F401
-    except ImportError as err:
-        raise ConfigError("domain=highway needs the highway extra: pip install -e '.[highway]'") from err
-    if "drlhp_run" in cfg:
-        raise ConfigError("domain=highway is not allowed for policy shaping yet; allowed: d1, d2, d3, d4")
-    if cfg.get("oracle"):
-        raise ConfigError("oracle=true is not allowed for domain=highway (its T_A is a simulator, no closed "
-                          "form); allowed: oracle=false")
-    if "human" in cfg and cfg.human.kind not in ("default", "unbiased"):
-        raise ConfigError(f"human.kind={cfg.human.kind!r} is not allowed for domain=highway (its raters are "
-                          "synthetic); allowed: 'default', 'unbiased'")
-    if "preferences" in cfg and cfg.preferences.bound == "task_reward":
-        raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed for domain=highway (the "
-                          "raters' R_H is their own rating, not r_A); allowed: 'none'")
-    if "compare" in cfg and (cfg.compare.sac_run or cfg.compare.expected_run):
-        raise ConfigError("compare.* is not allowed for domain=highway (paths are a navigation measure); "
-                          "allowed: null")
+def _check_domain(cfg: DictConfig, domain: Domain, preference: bool, shaping: bool) -> Domain:
+    """What the config asks that the domain cannot do (``domain.unsupported`` names why)."""
+    name, why = domain.name, domain.unsupported
+
+    def refuse(asked: str, feature: str, allowed: str) -> None:
+        raise ConfigError(f"{asked} is not allowed for domain={name} ({why[feature]}); allowed: {allowed}")
+
+    if domain.discrete_actions and cfg.sac.updater == "stacked":
+        raise ConfigError(f"sac.updater='stacked' is not allowed on domain={name} (discrete actions: "
+                          "DiscreteSACLoss does not stack); allowed: auto, torchrl")
+    if shaping and "policy_shaping" in why:
+        refuse(f"domain={name}", "policy_shaping", "a navigation layout (d1, d2, d3, d4)")
+    if preference and cfg.oracle and "oracle" in why:
+        refuse("oracle=true", "oracle", "oracle=false")
+    if "human" in cfg and cfg.human.kind in ("web", "web_async") and "people" in why:
+        refuse(f"human.kind={cfg.human.kind!r}", "people", "'default', 'unbiased'")
+    if preference and cfg.preferences.bound == "task_reward" and not domain.human_reward_is_task_reward:
+        refuse(f"preferences.bound={cfg.preferences.bound!r}", "task_reward_bound", "'none'")
+    if "compare" in cfg and (cfg.compare.sac_run or cfg.compare.expected_run) and "paths" in why:
+        refuse("compare.*", "paths", "null")
     return domain

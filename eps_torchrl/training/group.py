@@ -25,15 +25,23 @@ import torch
 from tqdm.auto import tqdm
 
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from eps_torchrl.training.loop import sample_batches, update_metrics
+from eps_torchrl.training.loop import Run, sample_batches, update_metrics
 from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.sac_update import METRIC_NAMES
-from eps_torchrl.training.stacked_sac import LoneStackedUpdater, StackedSACUpdater
+from eps_torchrl.training.stacked_sac import FusedSACUpdater, StackedSACUpdater
 from eps_torchrl.utils.atomic import atomic_write
 from eps_torchrl.utils.cpu import warn_if_bf16_is_slow
 
 SCHEDULE = ("frames", "frames_per_batch", "init_random_frames", "updates_per_frame", "eval_every",
             "checkpoint_every")
+
+
+def absorb_and_learn(run: Run, batch) -> dict[str, float]:
+    """A member's steps before the update, as its recipe takes them: store, then its preference learner."""
+    metrics = run.absorb(batch)
+    if run.preferences is not None:
+        metrics.update(run.preferences.step(batch, run.frames))
+    return metrics
 
 
 class GroupError(ValueError):
@@ -44,7 +52,7 @@ class RunGroup:
     """Trains ``runs`` in lockstep with one stacked SAC update; ``train()`` then ``finish()``.
 
     Args:
-        runs: built recipe runs (``build_sac_run``, ``build_preference_run``) with the same
+        runs: built recipe runs (each recipe's ``build``) with the same
             schedule; their own ``resume=`` is not used (the group checkpoint is).
         checkpoint: the group checkpoint file; if it exists, training resumes from it.
         bf16: the stacked update's forward in CPU bfloat16 autocast (warns on a CPU without
@@ -65,19 +73,19 @@ class RunGroup:
         self.runs, self.checkpoint, self.bf16, self.presample = list(runs), Path(checkpoint), bf16, presample
         self.fused_adam = fused_adam
         warn_if_bf16_is_slow(bf16)
-        self.trainers = [r.trainer for r in self.runs]
-        for t in self.trainers:  # the group's step replaces a member's own stacked step of one
-            if isinstance(t.updater, LoneStackedUpdater):
+        self.members = [r.run for r in self.runs]
+        for t in self.members:  # the group's step replaces a member's own stacked step of one
+            if isinstance(t.updater, FusedSACUpdater):
                 t.updater = t.updater.inner
-        dirs = [str(t.run_dir.resolve()) for t in self.trainers]
+        dirs = [str(t.run_dir.resolve()) for t in self.members]
         if len(set(dirs)) != len(dirs):
             raise GroupError(f"members share a run_dir ({dirs}); each run needs its own")
-        first = asdict(self.trainers[0].settings)
-        for t in self.trainers[1:]:
+        first = asdict(self.members[0].settings)
+        for t in self.members[1:]:
             other = asdict(t.settings)
             for key in SCHEDULE:
                 if other[key] != first[key]:
-                    raise GroupError(f"{t.run_dir} has {key}={other[key]!r} but {self.trainers[0].run_dir} "
+                    raise GroupError(f"{t.run_dir} has {key}={other[key]!r} but {self.members[0].run_dir} "
                                      f"has {key}={first[key]!r}; stacked runs share one schedule")
         self.stacked: StackedSACUpdater | None = None
 
@@ -86,73 +94,72 @@ class RunGroup:
         """Trains every member to the budget (resuming from the group checkpoint if it exists)."""
         if self.checkpoint.exists():
             self._resume(load_checkpoint(self.checkpoint))
-        self.stacked = StackedSACUpdater([t.updater for t in self.trainers], bf16=self.bf16,
+        self.stacked = StackedSACUpdater([t.updater for t in self.members], bf16=self.bf16,
                                          fused_adam=self.fused_adam)
-        lead = self.trainers[0]
+        lead = self.members[0]
         bar = tqdm(total=lead.settings.frames, initial=lead.frames, unit="f", dynamic_ncols=True,
-                   desc=f"frames ({len(self.trainers)} runs)", mininterval=2.0)
+                   desc=f"frames ({len(self.members)} runs)", mininterval=2.0)
         start = time.perf_counter() - lead.wall_seconds
-        collectors = [iter(t.collector) for t in self.trainers] if not lead.done else []
+        collectors = [iter(t.collector) for t in self.members] if not lead.done else []
         while collectors and not lead.done:
             batches = [next(c) for c in collectors]
-            metrics = [t.absorb(b) for t, b in zip(self.trainers, batches, strict=True)]
+            metrics = [absorb_and_learn(t, b) for t, b in zip(self.members, batches, strict=True)]
             for k, m in enumerate(self._update(batches)):
                 metrics[k].update(m)
-            for k, t in enumerate(self.trainers):  # the acting policies follow the update
+            for k, t in enumerate(self.members):  # the acting policies follow the update
                 self.stacked.write_back(k, t.updater, optimizer_state=False)
             wall = time.perf_counter() - start
-            for t, m in zip(self.trainers, metrics, strict=True):
-                t.wall_seconds = wall
-                t.record(m)
-            if any([t.checkpoint_due() for t in self.trainers]):  # a list: every schedule advances
+            for t, m in zip(self.members, metrics, strict=True):
+                t.record(m, wall_seconds=wall)
+            if any([t.checkpoint_due() for t in self.members]):  # a list: every schedule advances
                 self.save()
             bar.update(batches[0].numel())
             bar.set_postfix(ret="/".join(f"{t.history[-1]['return_mean']:.0f}" if t.history else "-"
-                                         for t in self.trainers))
+                                         for t in self.members))
         bar.close()
-        for t in self.trainers:
+        for t in self.members:
             t.collector.shutdown()
 
     def _update(self, batches: Sequence) -> list[dict[str, float]]:
-        due = {t.updates_due(b) for t, b in zip(self.trainers, batches, strict=True)}
+        due = {t.updates_due(b) for t, b in zip(self.members, batches, strict=True)}
         if len(due) != 1:
             raise GroupError(f"members are due different numbers of updates {sorted(due)}")
         n = due.pop()
         if n <= 0:
-            return [{} for _ in self.trainers]
-        total = torch.zeros(len(self.trainers), len(METRIC_NAMES))
+            return [{} for _ in self.members]
+        total = torch.zeros(len(self.members), len(METRIC_NAMES))
         if self.presample:
-            drawn = [sample_batches(t.buffer, n) for t in self.trainers]
+            drawn = [sample_batches(t.buffer, n) for t in self.members]
             for i in range(n):
                 total += self.stacked([d[i] for d in drawn])
         else:
             for _ in range(n):
-                total += self.stacked([t.buffer.sample() for t in self.trainers])
-        for t in self.trainers:
+                total += self.stacked([t.buffer.sample() for t in self.members])
+        for t in self.members:
             t.updates += n
         return [update_metrics(row) for row in total / n]
 
     # ------------------------------------------------------------------ checkpoints
     def save(self) -> Path:
         """Writes the group checkpoint (atomically), then each member's own ``last.pt``."""
-        for k, t in enumerate(self.trainers):
+        for k, t in enumerate(self.members):
             self.stacked.write_back(k, t.updater)
-        states = [t.state_dict() for t in self.trainers]
-        save_checkpoint({"run_dirs": [str(t.run_dir) for t in self.trainers], "members": states},
+        states = [t.state_dict() for t in self.members]
+        save_checkpoint({"run_dirs": [str(t.run_dir) for t in self.members], "members": states},
                         self.checkpoint)
-        for t, state in zip(self.trainers, states, strict=True):
+        for t, state in zip(self.members, states, strict=True):
             save_checkpoint(state, t.checkpoint_path)
         return self.checkpoint
 
     def _resume(self, state: dict[str, Any]) -> None:
         saved = state.get("run_dirs")
         # the same folders named another way (absolute against relative, ./x against x) match
-        ours = [t.run_dir.resolve() for t in self.trainers]
+        ours = [t.run_dir.resolve() for t in self.members]
         if not isinstance(saved, list) or [Path(d).resolve() for d in saved] != ours:
             raise CheckpointError(f"group checkpoint {str(self.checkpoint)!r} holds runs {saved} but "
-                                  f"this group has {[str(t.run_dir) for t in self.trainers]}")
+                                  f"this group has {[str(t.run_dir) for t in self.members]}")
         for run, member in zip(self.runs, state["members"], strict=True):
-            run.trainer.resume(member, must_match=run.must_match)
+            run.run.resume(member, must_match=run.must_match)
         # every member saved the same process-wide generator; set it once more after all loads
         torch.set_rng_state(state["members"][-1]["torch_rng"])
 
@@ -166,7 +173,7 @@ class RunGroup:
             run.close()
             result = {**run.finish(), "sac_updater": "stacked", "sac_bf16": self.bf16, "stacked_group": group}
             text = (json.dumps(result, indent=2) + "\n").encode()
-            atomic_write(run.trainer.run_dir / "eval.json", lambda f, text=text: f.write(text))
+            atomic_write(run.run.run_dir / "eval.json", lambda f, text=text: f.write(text))
             results.append(result)
         return results
 

@@ -1,9 +1,17 @@
-"""The off-policy training loop every recipe drives: collect, store, (hooks), update, evaluate.
+"""The parts of the off-policy loop a recipe writes out: a run's state, its evaluator and its log.
 
-Hooks are where a recipe adds its own steps between collection and the policy update (EPS
-fits dynamics and the surrogate reward there); a hook's ``state_dict`` goes into the
-checkpoint. Resuming restores every piece of state, the collector's in-flight episode and
-all random generators included, so a resumed run continues exactly as if uninterrupted.
+A recipe builds the TorchRL parts, puts them in a :class:`Run` and writes the loop itself::
+
+    for batch in run.batches():                        # the collector, to the frame budget
+        metrics = run.absorb(batch)                    # count the frames, store the batch
+        metrics |= learner.step(batch, run.frames)     # EPS / DRLHP: query, label, refit
+        metrics |= run.update(run.updates_due(batch))  # SAC updates on sampled batches
+        run.record(metrics)                            # log; evaluate when due
+        if run.checkpoint_due():
+            run.save()
+
+A checkpoint holds every piece of state, the collector's in-flight step and all random
+generators included, so a resumed run continues exactly as if uninterrupted.
 """
 
 from __future__ import annotations
@@ -11,36 +19,31 @@ from __future__ import annotations
 import json
 import time
 import warnings
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.data import ReplayBuffer
+from torchrl.envs import EnvBase
 from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
-from eps_torchrl.envs.navigation import NavigationEnv
 from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from eps_torchrl.training.collector_state import collector_state, restore_collector_state
 from eps_torchrl.training.loggers import wandb_run_id
 from eps_torchrl.training.sac_update import METRIC_NAMES, SACUpdater
-from eps_torchrl.training.stacked_sac import LoneStackedUpdater
+from eps_torchrl.training.stacked_sac import FusedSACUpdater
 
 # Keys that say how a run computes, not what it trains: a checkpoint resumes under another value
 # (the two SAC updaters are the same losses, and sac.bf16 and preferences.bf16 the same losses at
 # another precision; checkpoints are the recipe's own either way).
 RESUME_FREE = {"sac": ("updater", "bf16"), "preferences": ("bf16",)}
-
-
-class Hook(Protocol):
-    """A recipe step run on every collected batch before the updates; returns metrics."""
-
-    def __call__(self, trainer: OffPolicyTrainer, batch: TensorDictBase) -> dict[str, float]: ...
 
 
 @dataclass
@@ -57,99 +60,143 @@ class LoopSettings:
     eval_seed: int = 12345
 
 
-class OffPolicyTrainer:
-    """Runs collection and SAC updates to a frame budget, with eval, logging and checkpoints.
+class Evaluator:
+    """Deterministic episodes of a policy on fresh envs; keeps the learning curve.
 
     Args:
-        collector: TorchRL collector over a :class:`NavigationEnv` (or any env with
-            ``rng_state``/``set_rng_state`` for exact resume).
-        buffer: replay buffer the batches are extended into and sampled from.
-        updater: the SAC update (``sac.updater``: TorchRL's SACLoss or the stacked step of one).
-        policy: the acting policy (shares parameters with the updater's actor).
-        eval_env_fn: ``(seed, episodes) -> env``, a fresh batched env for evaluation episodes.
-        settings: budget and schedule.
-        run_dir: where checkpoints and the learning curve go.
-        logger: a TorchRL logger, or ``None``.
-        hooks: recipe steps run on each batch before the updates.
+        make_env: ``(seed, episodes) -> env``, one batched env running all episodes at once.
+        episodes: episodes per evaluation.
+        seed: the envs' seed (every evaluation sees the same starts).
+        failure_key: the episode's failure flag (``"pit"``, ``"crash"``).
     """
 
-    def __init__(
-        self,
-        collector: Collector,
-        buffer: ReplayBuffer,
-        updater: SACUpdater | LoneStackedUpdater,
-        policy: TensorDictModuleBase,
-        eval_env_fn: Callable[[int, int], NavigationEnv],
-        settings: LoopSettings,
-        run_dir: str | Path,
-        logger: Logger | None = None,
-        hooks: Sequence[Hook] = (),
-        config: dict | None = None,
-    ) -> None:
-        self.collector, self.buffer, self.updater, self.policy = collector, buffer, updater, policy
-        self.eval_env_fn, self.settings, self.logger = eval_env_fn, settings, logger
-        self.run_dir = Path(run_dir)
-        self.hooks = list(hooks)
-        self.config = config or {}
-        self.frames = 0
-        self.updates = 0
-        self.wall_seconds = 0.0
+    def __init__(self, make_env: Callable[[int, int], EnvBase], episodes: int, seed: int,
+                 failure_key: str = "pit") -> None:
+        self.make_env, self.episodes, self.seed, self.failure_key = make_env, episodes, seed, failure_key
         self.history: list[dict[str, float]] = []
-        self._next_eval = settings.eval_every
-        self._next_ckpt = settings.checkpoint_every
-        self.failure_key = getattr(collector.env, "FAILURE_KEY", "pit")
+
+    def __call__(self, policy: TensorDictModuleBase, episodes: int | None = None,
+                 seed: int | None = None) -> tuple[dict[str, float], TensorDictBase]:
+        """The episodes' metrics (return, success, failure, length) and the episodes themselves."""
+        env = self.make_env(self.seed if seed is None else seed, episodes or self.episodes)
+        data = run_episodes(env, policy, env.horizon)
+        return episode_metrics(data, self.failure_key), data
+
+    def write_history(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.write_text(json.dumps(self.history, indent=1))
+        return path
+
+
+class MetricLog:
+    """Scalars to a TorchRL logger (or nowhere), with env frames as the step."""
+
+    def __init__(self, logger: Logger | None) -> None:
+        self.logger = logger
+
+    def __call__(self, metrics: dict[str, float], step: int) -> None:
+        if self.logger is None:
+            return
+        for key, value in metrics.items():
+            self.logger.log_scalar(key, float(value), step=step)
+
+
+@dataclass
+class Run:
+    """One recipe run's parts and progress; its methods are the steps of the loop.
+
+    Attributes:
+        collector: a TorchRL ``Collector`` whose env offers ``rng_state`` / ``set_rng_state``.
+        buffer: the replay buffer batches go into and SAC samples.
+        updater: the SAC step (TorchRL's ``SACLoss`` + Adam, or the stacked step of one).
+        policy: the acting policy (shares its parameters with the updater's actor).
+        evaluator: evaluation episodes and the learning curve.
+        settings: budget and schedule.
+        run_dir: where the checkpoint and the learning curve go.
+        log: where metrics go.
+        preferences: the run's preference learner, checkpointed with it (``None`` for SAC).
+        config: the resolved config, saved in the checkpoint and compared on resume.
+    """
+
+    collector: Collector
+    buffer: ReplayBuffer
+    updater: SACUpdater | FusedSACUpdater
+    policy: TensorDictModuleBase
+    evaluator: Evaluator
+    settings: LoopSettings
+    run_dir: Path
+    log: MetricLog = field(default_factory=lambda: MetricLog(None))
+    preferences: Any = None
+    config: dict = field(default_factory=dict)
+    frames: int = 0
+    updates: int = 0
+    wall_seconds: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.run_dir = Path(self.run_dir)
+        self._next_eval = self.settings.eval_every
+        self._next_ckpt = self.settings.checkpoint_every
+        self._start = time.perf_counter()
 
     @property
     def checkpoint_path(self) -> Path:
         return self.run_dir / "checkpoints" / "last.pt"
 
-    # ------------------------------------------------------------------ main loop
-    def train(self) -> list[dict[str, float]]:
-        """Trains to ``settings.frames``; returns the evaluation history (learning curve)."""
-        bar = self._progress_bar()
-        start = time.perf_counter() - self.wall_seconds
-        for batch in self.collector if not self.done else ():
-            metrics = self.absorb(batch)
-            metrics.update(self._update(self.updates_due(batch)))
-            self.wall_seconds = time.perf_counter() - start
-            self.record(metrics)
-            if self.checkpoint_due():
-                self.save()
-            bar.update(batch.numel())
-            bar.set_postfix(ret=f"{self.history[-1]['return_mean']:.1f}" if self.history else "-",
-                            upd=self.updates)
-            if self.done:
-                break
-        bar.close()
-        self.collector.shutdown()
-        return self.history
+    @property
+    def history(self) -> list[dict[str, float]]:
+        return self.evaluator.history
 
-    # The steps of one iteration, public so that a group of trainers can run them in lockstep
-    # with one stacked update (``eps_torchrl.training.group``).
     @property
     def done(self) -> bool:
         return self.frames >= self.settings.frames
 
+    # ------------------------------------------------------------------ the loop's steps
+    def batches(self) -> Iterator[TensorDictBase]:
+        """The collector's batches until the frame budget is reached (none if it already is);
+        starts the run's clock, continuing a resumed run's."""
+        self._start = time.perf_counter() - self.wall_seconds
+        if not self.done:
+            for batch in self.collector:
+                yield batch
+                if self.done:
+                    break
+        self.collector.shutdown()
+
     def absorb(self, batch: TensorDictBase) -> dict[str, float]:
-        """Counts, stores and runs the hooks on a collected batch; returns their metrics."""
+        """Counts the batch's frames and stores it; returns its finished episodes' statistics."""
         self.frames += batch.numel()
         self.buffer.extend(batch)
-        metrics = self._episode_stats(batch)
-        for hook in self.hooks:
-            metrics.update(hook(self, batch))
-        return metrics
+        return episode_stats(batch, self.evaluator.failure_key)
 
     def updates_due(self, batch: TensorDictBase) -> int:
-        """How many SAC updates follow this batch (none before ``init_random_frames`` or a full batch)."""
+        """SAC updates after this batch (none before ``init_random_frames`` or a full batch)."""
         s = self.settings
         if self.frames < s.init_random_frames or len(self.buffer) < self.buffer.batch_size:
             return 0
         return max(round(batch.numel() * s.updates_per_frame), 0)
 
-    def record(self, metrics: dict[str, float]) -> None:
-        """Logs an iteration's metrics and evaluates when due (``wall_seconds`` already set)."""
+    def update(self, n: int) -> dict[str, float]:
+        """``n`` SAC updates on batches sampled from the buffer; the mean of their metrics."""
+        if n <= 0:
+            return {}
+        total = torch.zeros(len(METRIC_NAMES))
+        if getattr(self.updater, "presample", False):  # the stacked step: one buffer call
+            for batch in sample_batches(self.buffer, n):
+                total += self.updater(batch)
+        else:
+            for _ in range(n):
+                total += self.updater(self.buffer.sample())
+        if hasattr(self.updater, "sync"):  # the acting policy follows the update
+            self.updater.sync()
+        self.updates += n
+        return update_metrics(total / n)
+
+    def record(self, metrics: dict[str, float], wall_seconds: float | None = None) -> None:
+        """Logs an iteration's metrics and evaluates when due (``wall_seconds``: the clock's, else
+        the time since :meth:`batches` started)."""
+        self.wall_seconds = time.perf_counter() - self._start if wall_seconds is None else wall_seconds
         metrics["fps"] = self.frames / max(self.wall_seconds, 1e-9)
-        self._log(metrics)
+        self.log(metrics, self.frames)
         if self.frames >= self._next_eval or self.done:
             self.evaluate_and_record()
             self._next_eval += self.settings.eval_every
@@ -161,59 +208,32 @@ class OffPolicyTrainer:
             return True
         return False
 
-    def _progress_bar(self) -> tqdm:
-        return tqdm(total=self.settings.frames, initial=self.frames, desc="frames", unit="f",
+    def progress_bar(self, desc: str = "frames") -> tqdm:
+        return tqdm(total=self.settings.frames, initial=self.frames, desc=desc, unit="f",
                     dynamic_ncols=True, mininterval=2.0)
 
-    def _update(self, n: int) -> dict[str, float]:
-        if n <= 0:
-            return {}
-        total = torch.zeros(len(METRIC_NAMES))
-        if getattr(self.updater, "presample", False):  # sac.updater=stacked: one buffer call
-            for batch in sample_batches(self.buffer, n):
-                total += self.updater(batch)
-        else:
-            for _ in range(n):
-                total += self.updater(self.buffer.sample())
-        if hasattr(self.updater, "sync"):  # the acting policy follows the update
-            self.updater.sync()
-        self.updates += n
-        return update_metrics(total / n)
-
-    def _episode_stats(self, batch: TensorDictBase) -> dict[str, float]:
-        done = batch["next", "done"].squeeze(-1)
-        if not done.any():
-            return {}
-        return {
-            "train/episode_success": batch["next", "success"].squeeze(-1)[done].float().mean().item(),
-            f"train/episode_{self.failure_key}":
-                batch["next", self.failure_key].squeeze(-1)[done].float().mean().item(),
-        }
+    def show(self, bar: tqdm, batch: TensorDictBase) -> None:
+        """Advances the progress bar by the batch, with the last evaluation's return."""
+        bar.update(batch.numel())
+        bar.set_postfix(ret=f"{self.history[-1]['return_mean']:.1f}" if self.history else "-", upd=self.updates)
 
     def evaluate(self, episodes: int | None = None, seed: int | None = None) -> tuple[dict, TensorDictBase]:
-        """Deterministic episodes of the current policy on a fresh env; metrics and episodes."""
-        s = self.settings
-        env = self.eval_env_fn(s.eval_seed if seed is None else seed, episodes or s.eval_episodes)
-        data = run_episodes(env, self.policy, env.horizon)
-        return episode_metrics(data, self.failure_key), data
+        """Deterministic episodes of the current policy; metrics and episodes."""
+        return self.evaluator(self.policy, episodes, seed)
 
     def evaluate_and_record(self) -> dict[str, float]:
         metrics, _ = self.evaluate()
         row = {"frames": self.frames, "updates": self.updates,
                "wall_seconds": round(self.wall_seconds, 2), **metrics}
         self.history.append(row)
-        self._log({f"eval/{k}": v for k, v in metrics.items()})
+        self.log({f"eval/{k}": v for k, v in metrics.items()}, self.frames)
         return row
 
-    def _log(self, metrics: dict[str, float]) -> None:
-        if self.logger is None:
-            return
-        for key, value in metrics.items():
-            self.logger.log_scalar(key, float(value), step=self.frames)
+    def write_history(self, path: str | Path | None = None) -> Path:
+        return self.evaluator.write_history(path or self.run_dir / "learning_curve.json")
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict[str, Any]:
-        c = self.collector
         return {
             "frames": self.frames,
             "updates": self.updates,
@@ -225,33 +245,23 @@ class OffPolicyTrainer:
             "config": self.config,
             "updater": self.updater.state_dict(),
             "buffer": self.buffer.state_dict(),
-            "collector": c.state_dict(),
-            # TorchRL collectors do not serialise the in-flight env step ("runtime env state
-            # is not generally serializable"), so the carrier and env RNG are saved here.
-            "carrier": c._carrier.clone(),
-            "traj_pool": c._traj_pool.state_dict(),
-            "env_rng": c.env.rng_state(),
+            **collector_state(self.collector),
             "torch_rng": torch.get_rng_state(),
-            "hooks": {str(i): h.state_dict() for i, h in enumerate(self.hooks)
-                      if hasattr(h, "state_dict")},
-            "logger_id": wandb_run_id(self.logger),
+            "preferences": self.preferences.state_dict() if self.preferences is not None else None,
+            "logger_id": wandb_run_id(self.log.logger),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.frames, self.updates = state["frames"], state["updates"]
-        self.wall_seconds, self.history = state["wall_seconds"], list(state["history"])
+        self.wall_seconds = state["wall_seconds"]
+        self.evaluator.history[:] = list(state["history"])
         self._next_eval, self._next_ckpt = state["next_eval"], state["next_ckpt"]
         self.updater.load_state_dict(state["updater"])
         self.buffer.load_state_dict(state["buffer"])
-        c = self.collector
-        c.load_state_dict(state["collector"], strict=False)  # env buffers are layout constants
-        c._carrier = state["carrier"].clone()
-        c._traj_pool.load_state_dict(state["traj_pool"])
-        c.env.set_rng_state(state["env_rng"])
+        restore_collector_state(self.collector, state)
         torch.set_rng_state(state["torch_rng"])
-        for i, h in enumerate(self.hooks):
-            if str(i) in state["hooks"]:
-                h.load_state_dict(state["hooks"][str(i)])
+        if self.preferences is not None:
+            self.preferences.load_state_dict(state["preferences"])
 
     def save(self, path: str | Path | None = None) -> Path:
         """Atomically writes the full state (default ``run_dir/checkpoints/last.pt``)."""
@@ -275,10 +285,16 @@ class OffPolicyTrainer:
         except KeyError as err:
             raise CheckpointError(f"resume={str(path)!r}: checkpoint lacks {err}") from err
 
-    def write_history(self, path: str | Path | None = None) -> Path:
-        path = Path(path or self.run_dir / "learning_curve.json")
-        path.write_text(json.dumps(self.history, indent=1))
-        return path
+
+def episode_stats(batch: TensorDictBase, failure_key: str) -> dict[str, float]:
+    """Success and failure rates of the episodes that end in ``batch`` (nothing if none does)."""
+    done = batch["next", "done"].squeeze(-1)
+    if not done.any():
+        return {}
+    return {
+        "train/episode_success": batch["next", "success"].squeeze(-1)[done].float().mean().item(),
+        f"train/episode_{failure_key}": batch["next", failure_key].squeeze(-1)[done].float().mean().item(),
+    }
 
 
 def sample_batches(buffer: ReplayBuffer, n: int) -> tuple[TensorDictBase, ...]:

@@ -184,9 +184,10 @@ class StackedSACUpdater:
         return metrics
 
 
-class LoneStackedUpdater:
-    """A lone run's SAC update as the stacked step of one member (``sac.updater=stacked``).
+class FusedSACUpdater:
+    """The fast SAC step of one run: TorchRL ``SACLoss``'s losses as one batched step with fused Adam.
 
+    It is the stacked step (``StackedSACUpdater``) of a group of one (``sac.updater=stacked``).
     The same SACLoss maths as the recipe's ``SACUpdater`` (without fused Adam, bit for bit where
     BLAS takes the same kernels for its batched matmuls, as on the Xeons here, and to float
     rounding on an AMD EPYC), in batched matmuls with PyTorch's fused Adam: 1.4-1.6x cheaper

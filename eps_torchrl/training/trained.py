@@ -9,13 +9,12 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from torchrl.modules import ProbabilisticActor
 
-from eps_torchrl.envs.highway.domain import DrivingDomain
-from eps_torchrl.envs.layout import Layout
+from eps_torchrl.envs.domain import Domain
+from eps_torchrl.preferences import PreferenceModel, make_preference_model
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import validate
-from eps_torchrl.training.preference_hook import PreferenceLearningHook
-from eps_torchrl.training.preference_setup import WEB_KINDS, build_preference_parts
-from eps_torchrl.training.run import make_sac, make_training_env
+from eps_torchrl.training.factories import WEB_KINDS, make_sac_updater
+from eps_torchrl.training.run import sac_settings
 
 
 def checkpoint_of(run: str | Path) -> Path:
@@ -33,15 +32,16 @@ def load_run_checkpoint(run: str | Path, key: str = "run") -> dict[str, Any]:
     return load_checkpoint(path)
 
 
-def load_trained_actor(run: str | Path, layout: Layout | DrivingDomain, key: str = "run") -> ProbabilisticActor:
-    """The SAC actor of a finished run on ``layout`` or the driving domain (``key`` names the setting
-    in errors)."""
+def load_trained_actor(run: str | Path, domain: Domain, key: str = "run") -> ProbabilisticActor:
+    """The SAC actor of a finished run on ``domain`` (``key`` names the setting in errors)."""
     state = load_run_checkpoint(run, key)
     cfg = OmegaConf.merge({"world": "agent"}, state["config"])  # runs from before `world` existed
-    if cfg.domain.name != layout.name:
+    if cfg.domain.name != domain.name:
         raise CheckpointError(f"{key}={str(run)!r} was trained on {cfg.domain.name!r}, not on "
-                              f"{layout.name!r}")
-    updater = make_sac(cfg, make_training_env(cfg, layout))
+                              f"{domain.name!r}")
+    settings = sac_settings(cfg)
+    settings["updater"] = "torchrl"  # the checkpoint is TorchRL's loss either way; no step is taken
+    updater = make_sac_updater(domain.make_env(1, cfg.seed), **settings)
     updater.load_state_dict(state["updater"])
     actor = updater.loss.actor_network
     actor.eval()
@@ -50,17 +50,21 @@ def load_trained_actor(run: str | Path, layout: Layout | DrivingDomain, key: str
 
 @dataclass
 class TrainedPreferences:
-    """A finished EPS or DRLHP run's config, checkpoint and preference hook (``u^_H``, ``T^_A``)."""
+    """A finished EPS or DRLHP run's config, checkpoint and learned preference model."""
 
     config: DictConfig
-    layout: Layout | DrivingDomain
-    hook: PreferenceLearningHook
+    domain: Domain
+    model: PreferenceModel
     state: dict[str, Any]
+
+    def logits(self, pairs):
+        """The model's preference logits ``[N, E]`` of pairs ``[N, 2, k]``."""
+        return self.model.logits(pairs)
 
 
 def load_trained_preferences(run: str | Path, key: str = "run") -> TrainedPreferences:
-    """Rebuilds the learned preference model of a finished run (EPS or DRLHP, synthetic human)
-    from its checkpoint, for scoring it on pairs it never saw (``hook.logits``)."""
+    """Rebuilds the learned preference model (``u^_H`` and, for EPS, ``T^_A``) of a finished run
+    labelled by a synthetic human, for scoring it on pairs it never saw."""
     state = load_run_checkpoint(run, key)
     cfg = OmegaConf.create(state["config"])
     if cfg.get("oracle") or "preferences" not in cfg:
@@ -69,7 +73,9 @@ def load_trained_preferences(run: str | Path, key: str = "run") -> TrainedPrefer
     if cfg.human.kind in WEB_KINDS:
         raise CheckpointError(f"{key}={str(run)!r} was labelled by people (human={cfg.human.kind!r}); "
                               "rebuilding it would restart the labelling service")
-    layout = validate(cfg)
-    parts = build_preference_parts(cfg, layout, task_weight=0.0 if cfg.method == "drlhp" else 1.0)
-    parts.hook.load_state_dict(state["hooks"]["0"])
-    return TrainedPreferences(cfg, layout, parts.hook, state)
+    domain = validate(cfg)
+    p = cfg.preferences
+    dynamics, reward = domain.make_learners(p.model, p.members)
+    model = make_preference_model(p.model, reward, dynamics)
+    model.load_state_dict(state["preferences"])
+    return TrainedPreferences(cfg, domain, model, state)

@@ -3,7 +3,8 @@
 from eps_torchrl.transforms.reshaped_reward import (
     AffineRewardNormalizer,
     ReshapedReward,
+    as_surrogate,
     ensemble_mean,
 )
 
-__all__ = ["AffineRewardNormalizer", "ReshapedReward", "ensemble_mean"]
+__all__ = ["AffineRewardNormalizer", "ReshapedReward", "as_surrogate", "ensemble_mean"]

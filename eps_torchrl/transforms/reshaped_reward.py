@@ -91,6 +91,7 @@ from collections.abc import Callable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torchrl.data import Storage
 from torchrl.envs.transforms import Transform
 
@@ -147,8 +148,9 @@ class ReshapedReward(Transform):
     :meth:`refresh` on the buffer's storage whenever the surrogate changes.
 
     Args:
-        surrogate: ``(observation, action) -> u`` (e.g. the ensemble mean of a
-            :class:`~eps_torchrl.modules.SurrogateReward`).
+        surrogate: a TensorDictModule whose first out_key is ``u``, computed from its in_keys
+            (``ExpectationModel(...).surrogate()``: the ensemble mean of a
+            :class:`~eps_torchrl.modules.SurrogateReward`; :func:`as_surrogate` wraps a function).
         lam: lambda >= 0.
         normalizer: the affine normaliser; refit it with :meth:`refit` after ``u`` changes.
         task_weight: weight of ``r_A`` (1 for EPS; 0 gives DRLHP's ``r~ = u_norm``).
@@ -157,10 +159,10 @@ class ReshapedReward(Transform):
             every step (module doc).
     """
 
-    def __init__(self, surrogate: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], lam: float,
+    def __init__(self, surrogate: TensorDictModuleBase, lam: float,
                  normalizer: AffineRewardNormalizer | None = None, task_weight: float = 1.0,
                  bound: str = "none", bound_steps: str = "nonterminal") -> None:
-        super().__init__(in_keys=["observation", "action", REWARD], out_keys=[REWARD, TASK_REWARD])
+        super().__init__(in_keys=[*_checked(surrogate).in_keys, REWARD], out_keys=[REWARD, TASK_REWARD])
         if not lam >= 0:
             raise ValueError(f"lam={lam} is not allowed; allowed: lambda >= 0")
         if bound not in BOUNDS:
@@ -176,14 +178,25 @@ class ReshapedReward(Transform):
         self.task_weight = float(task_weight)
         self.normalizer = normalizer or AffineRewardNormalizer()
 
+    def __setattr__(self, name: str, value) -> None:
+        if name == "surrogate":
+            # Kept out of the module tree, so the buffer's state_dict (which holds its transform's)
+            # does not carry a copy of the learner's weights: the learner checkpoints its own.
+            self.__dict__["surrogate"] = _checked(value)
+            return
+        super().__setattr__(name, value)
+
     def raw_u(self, td: TensorDictBase) -> torch.Tensor:
         """``u`` of each transition of ``td``: its stored value, else the surrogate's (shape ``td``'s)."""
         stored = td.get(SURROGATE, None)
-        return stored if stored is not None else self._surrogate_u(td)
+        return stored if stored is not None else self.surrogate_u(td)
 
-    def _surrogate_u(self, td: TensorDictBase) -> torch.Tensor:
-        """The surrogate's ``u`` of each transition of ``td``, shaped like ``td``."""
-        return self.surrogate(td["observation"], td["action"]).reshape(td.shape)
+    def surrogate_u(self, td: TensorDictBase) -> torch.Tensor:
+        """The surrogate's ``u`` of each transition of ``td``, shaped like ``td`` (read from the
+        surrogate's first out_key, computed from its in_keys)."""
+        module = self.surrogate
+        out = module(td.select(*module.in_keys))
+        return out.get(module.out_keys[0]).reshape(td.shape)
 
     @torch.no_grad()
     def refit(self, sample: TensorDictBase) -> None:
@@ -208,14 +221,14 @@ class ReshapedReward(Transform):
             return
         data = storage[: storage.shape[0]]
         flat = data.reshape(-1)
-        u = torch.cat([self._surrogate_u(chunk) for chunk in flat.split(REFRESH_CHUNK)])
+        u = torch.cat([self.surrogate_u(chunk) for chunk in flat.split(REFRESH_CHUNK)])
         storage.set(slice(0, data.shape[0]), TensorDict({SURROGATE: u.reshape(data.shape)}, data.shape),
                     set_cursor=False)
 
     @torch.no_grad()
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         # Called by the replay buffer's extend: store u of the transitions that enter it.
-        return tensordict.set(SURROGATE, self._surrogate_u(tensordict))
+        return tensordict.set(SURROGATE, self.surrogate_u(tensordict))
 
     @torch.no_grad()
     def shaped_reward(self, td: TensorDictBase) -> torch.Tensor:
@@ -234,6 +247,29 @@ class ReshapedReward(Transform):
         tensordict.set(REWARD, self.shaped_reward(tensordict))
         tensordict.set(TASK_REWARD, task)
         return tensordict
+
+
+def _checked(surrogate):
+    if not isinstance(surrogate, TensorDictModuleBase):
+        raise TypeError(f"surrogate={surrogate!r} is not allowed; allowed: a TensorDictModule writing u "
+                        "(e.g. ExpectationModel(...).surrogate(), or as_surrogate(fn) for a function "
+                        "(observation, action) -> u)")
+    return surrogate
+
+
+class _Function(torch.nn.Module):
+    def __init__(self, fn: Callable[..., torch.Tensor]) -> None:
+        super().__init__()
+        self.fn = fn
+
+    def forward(self, *args: torch.Tensor) -> torch.Tensor:
+        return self.fn(*args)
+
+
+def as_surrogate(fn: Callable[..., torch.Tensor], in_keys: tuple = ("observation", "action"),
+                 out_key: str = SURROGATE) -> TensorDictModule:
+    """A function ``(observation, action) -> u`` as the TensorDictModule :class:`ReshapedReward` takes."""
+    return TensorDictModule(_Function(fn), in_keys=list(in_keys), out_keys=[out_key])
 
 
 def ensemble_mean(reward_module, pessimism: float = 0.0

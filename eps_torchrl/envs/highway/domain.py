@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 ROAD_NAMES = ("dry", "sleet")
@@ -18,10 +19,24 @@ SCENARIO_KEYS = (
 )
 
 
+# What the driving domain cannot do, and why (the config checks name the reason).
+UNSUPPORTED = {
+    "oracle": "its T_A is a simulator, no closed form",
+    "people": "its raters are synthetic",
+    "paths": "paths are a navigation measure",
+    "policy_shaping": "not built for discrete actions yet",
+    "task_reward_bound": "the raters' R_H is their own rating, not r_A",
+}
+
+
 @dataclass(frozen=True)
 class DrivingDomain:
-    """Appendix A.2's set-up. The agents learn and are tested on ``eval_road`` by default (their real
-    world); the raters believe the dry road (see ``benchmarks/results/highway_table1.md``)."""
+    """Appendix A.2's set-up as a :class:`~eps_torchrl.envs.domain.Domain`. The agents learn and are
+    tested on ``eval_road`` by default (their real world); the raters believe the dry road.
+
+    ``world="human"`` is the dry road her belief holds. Queries are answered by the training
+    rater panel; the measures use its typical rater; test drives are marked by held-out raters.
+    """
 
     name: str = "highway"
     train_road: str = "sleet"
@@ -30,6 +45,10 @@ class DrivingDomain:
     train_raters: int = 15
     test_raters: int = 15
     raters_seed: int = 0
+    failure_key: str = "crash"
+    discrete_actions: bool = True
+    human_reward_is_task_reward: bool = False
+    unsupported: Mapping[str, str] = field(default_factory=lambda: dict(UNSUPPORTED))
 
     @classmethod
     def from_dict(cls, spec: Mapping[str, Any]) -> DrivingDomain:
@@ -78,9 +97,81 @@ class DrivingDomain:
 
         return mean_ratings(self.panels()[0])
 
-    def make_env(self, road: str, num_envs: int, seed: int):
+    def make_road_env(self, road: str, num_envs: int, seed: int):
         """A :class:`~eps_torchrl.envs.highway.torchrl_env.DrivingEnv` of this domain on ``road``."""
         from eps_torchrl.envs.highway.torchrl_env import make_driving_env
 
         return make_driving_env(road, num_envs=num_envs, seed=seed, ratings=self.task_ratings(),
                                 **self.scenario)
+
+    # ------------------------------------------------------------------ the Domain interface
+    def check_available(self) -> None:
+        """Raises ImportError naming the extra when highway-env is not installed."""
+        try:
+            import highway_env  # noqa: F401
+        except ImportError as err:
+            raise ImportError("domain=highway needs the highway extra: pip install -e '.[highway]'") from err
+
+    def _road(self, world: str, road: str) -> str:
+        from eps_torchrl.envs.domain import check_world
+
+        check_world(world)
+        return "dry" if world == "human" else road
+
+    def make_env(self, num_envs: int, seed: int, *, world: str = "agent", exploring_starts: float = 0.0,
+                 device: str = "cpu", belief: Any = None):
+        """The training road (``world="human"``: the dry road she believes); CPU only."""
+        return self.make_road_env(self._road(world, self.train_road), num_envs=num_envs, seed=seed)
+
+    def make_eval_env(self, num_envs: int, seed: int, *, world: str = "agent", device: str = "cpu",
+                      belief: Any = None):
+        return self.make_road_env(self._road(world, self.eval_road), num_envs=num_envs, seed=seed)
+
+    def make_learners(self, model: str, members: int) -> tuple[Any, Any]:
+        """The flat kinematics (in ``[-1, 1]``) and the one-hot meta-action; ``T^_A`` models the ego's
+        next speed, the part of the state the raters' belief is about."""
+        from eps_torchrl.modules import GaussianDynamics, SurrogateReward
+
+        obs_dim, act_dim, obs_range = 5 * 5, 5, (-1.0, 1.0)
+        dynamics = (GaussianDynamics(obs_dim, act_dim, obs_range=obs_range, target=("next", "speed"),
+                                     base="speed", target_dim=1, target_range=(0.0, 40.0))
+                    if model == "expectation" else None)
+        return dynamics, SurrogateReward(obs_dim, act_dim, members=members, obs_range=obs_range)
+
+    @staticmethod
+    def _belief(kind: str) -> str:
+        if kind not in ("default", "unbiased"):
+            raise ValueError(f"human={kind!r} is not allowed for domain=highway; allowed: 'default', 'unbiased'")
+        return "true" if kind == "unbiased" else "dry"
+
+    def labeler(self, kind: str, seed: int, belief: Any = None, **settings: Any):
+        """The training rater panel (dry-road belief; ``"unbiased"``: they know the road)."""
+        from eps_torchrl.humans.raters import RaterPanel, training_and_test_panels
+
+        train, _ = training_and_test_panels(self.train_raters, self.test_raters, self.raters_seed,
+                                            self._belief(kind))
+        return RaterPanel(train, horizon=self.horizon, seed=seed)
+
+    def human(self, kind: str, seed: int, belief: Any = None, **settings: Any):
+        """The training panel's typical rater."""
+        from eps_torchrl.humans.raters import SyntheticRater, typical_rater
+
+        panel = self.labeler(kind, seed)
+        return SyntheticRater(typical_rater([r.profile for r in panel.raters], self._belief(kind)),
+                              horizon=self.horizon)
+
+    def default_human(self, seed: int = 0) -> None:
+        return None  # SAC's drives are marked by the raters (benchmarks/highway_table1.py), not scored here
+
+    def episode_measures(self, episodes) -> dict[str, float]:
+        return {}
+
+    def save_figures(self, run_dir: Path, episodes, title: str, policy, logger, step: int, seed: int) -> None:
+        """``drive.gif``, one test drive, and the W&B video panel."""
+        from eps_torchrl.evaluation.driving import log_video, record_drive, save_gif
+
+        gif = save_gif(record_drive(policy, self, self.eval_road, seed=seed), Path(run_dir) / "drive.gif")
+        log_video(logger, "eval/drive", gif, step=step)
+
+    def save_believed_figures(self, run_dir: Path, episodes) -> None:
+        return None  # the dry road's drives are kept in expected_trajectories.pt; no map to draw

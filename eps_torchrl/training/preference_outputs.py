@@ -1,0 +1,82 @@
+"""What the preference recipes (EPS, DRLHP) read from their config and add to eval.json."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from eps_torchrl.envs.domain import Domain
+from eps_torchrl.preferences.learner import PreferenceLearner
+from eps_torchrl.preferences.models import her_scores_accuracy, preference_accuracy
+from eps_torchrl.training.factories import WEB_KINDS
+
+# Monte-Carlo draws of the oracle's u_H per transition. It is computed once, when the transition
+# enters the buffer (not on every sample), so many draws cost little and leave little noise in r~.
+ORACLE_DRAWS = 1024
+
+# What a resumed run must share with its checkpoint. The labelling service's address and
+# token (human.web) may change between sittings; who labels may not.
+PREFERENCE_RESUME_KEYS = ("method", "domain", "seed", "lam", "task_weight", "oracle", "sac", "collect",
+                          "preferences", "human.kind", "human.beta", "human.mistake_rate", "human.equal_margin",
+                          "human.skip_threshold", "human.myopic_discount", "human.deterministic",
+                          "human.belief", "human.web.db")
+
+
+def belief_of(cfg: DictConfig) -> Any:
+    """``human.belief`` as plain data (a mapping or a path), or None for the domain's shipped one."""
+    belief = cfg.human.get("belief")
+    return OmegaConf.to_container(belief, resolve=True) if isinstance(belief, DictConfig) else belief
+
+
+def human_settings(cfg: DictConfig) -> dict[str, Any]:
+    """``cfg.human`` as plain values: who labels (``kind``), the synthetic human the measures use
+    (``measured_kind``: the labeler's kind, or ``default`` when people label), her ``belief``, her
+    labeler ``settings``, the labelling service's ``web`` settings and the ``domain_spec``."""
+    human = cfg.human
+    return {
+        "kind": human.kind,
+        "measured_kind": "default" if human.kind in WEB_KINDS else human.kind,
+        "belief": belief_of(cfg),
+        "settings": {k: v for k, v in human.items() if k not in ("kind", "web", "belief")},
+        "web": OmegaConf.to_container(human.web, resolve=True),
+        "domain_spec": OmegaConf.to_container(cfg.domain, resolve=True),
+    }
+
+
+def preference_results(learner: PreferenceLearner, domain: Domain, her: Any, cfg: DictConfig,
+                       run_dir: Path) -> dict[str, Any]:
+    """Saves the answers; measures the model on 1,000 fresh pairs answered by a fresh copy of her."""
+    shaping, human = learner.shaping, human_settings(cfg)
+    extra: dict[str, Any] = {"lam": cfg.lam, "human": cfg.human.kind, "oracle": cfg.oracle,
+                             "bound": shaping.bound, "queries": len(learner.dataset),
+                             "preference_accuracy": None, "preference_accuracy_her_scores": None,
+                             "measured_with": her.name,
+                             "preferences_bf16": bool(getattr(learner.fitter, "bf16", False))}
+    if shaping.bound != "none":
+        extra["bound_steps"] = shaping.bound_steps
+    if len(learner.dataset):
+        learner.dataset.save(run_dir / "preferences.npz")
+    if learner.model is not None and len(learner.dataset) and cfg.human.kind not in WEB_KINDS:
+        # Held-out answers need a synthetic human; for people there is no held-out oracle.
+        held_out = learner.sampler.sample_buffer(1000)
+        fresh = domain.labeler(human["measured_kind"], cfg.seed + 10_000, belief=human["belief"],
+                               **human["settings"])
+        answers = fresh.label(held_out)
+        keep = ~answers["skipped"]
+        with torch.no_grad():
+            extra["preference_accuracy"] = preference_accuracy(learner.model.logits(held_out[keep]),
+                                                               answers["label"][keep])
+        extra["preference_accuracy_her_scores"] = her_scores_accuracy(answers[keep])
+    return extra
+
+
+def summary_line(result: dict[str, Any]) -> str:
+    """The one line a preference recipe prints at the end."""
+    accuracy = result["preference_accuracy"]
+    accuracy = "n/a" if accuracy is None else f"{accuracy:.1%}"
+    return (f"{result['method']} {result['domain']} lam {result['lam']} seed {result['seed']}: "
+            f"return {result['return_mean']:.1f}, success {result['success_rate']:.0%}, "
+            f"explicability {result['explicability']:.1f}, preference accuracy {accuracy}")
