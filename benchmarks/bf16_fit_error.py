@@ -31,6 +31,7 @@ from eps_torchrl.preferences.dataset import PreferenceDataset
 from eps_torchrl.preferences.models import preference_accuracy
 from eps_torchrl.training.checkpoint import load_checkpoint
 from eps_torchrl.training.fit import expectation_pair_logits, fit_dynamics, fit_reward, with_log_t_hat
+from eps_torchrl.training.trained import preference_state
 from eps_torchrl.utils.cpu import cpu_record
 
 
@@ -93,7 +94,7 @@ def main() -> None:
     for run in args.runs:
         state = load_checkpoint(run / "checkpoints" / "last.pt")
         layout = Layout.from_dict(state["config"]["domain"])
-        hook = next(iter(state["hooks"].values()))
+        hook = preference_state(state)
         dynamics = GaussianDynamics(2, 2, obs_range=(0.0, float(layout.size)), walls=layout.wall_mask())
         dynamics.load_state_dict(hook["dynamics"])
         pairs, labels = PreferenceDataset.load(run / "preferences.npz").trainable()

@@ -15,12 +15,15 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import SACLoss
 
+from eps_torchrl.envs.domain import NavigationDomain
 from eps_torchrl.humans import make_human
 from eps_torchrl.humans.synthetic import SyntheticHuman
 from eps_torchrl.modules import SurrogateReward
 from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
 from eps_torchrl.training.config import SYNTHETIC_HUMANS, resolved_bound
-from eps_torchrl.training.run import make_sac, make_training_env
+from eps_torchrl.training.factories import make_sac_updater
+from eps_torchrl.training.run import sac_settings
+from eps_torchrl.training.trained import preference_state
 
 
 @dataclass
@@ -37,7 +40,8 @@ class LearnedRun:
     def critic(self) -> SACLoss:
         """Its final SAC loss module (twin Q-networks and their parameters)."""
         config = OmegaConf.merge({"world": "agent"}, self.config)
-        updater = make_sac(config, make_training_env(config, self.human.layout))
+        settings = {**sac_settings(config), "updater": "torchrl"}  # the checkpoint is TorchRL's loss
+        updater = make_sac_updater(NavigationDomain(self.human.layout).make_env(1, 0), **settings)
         updater.load_state_dict(self.updater_state)
         return updater.loss
 
@@ -70,7 +74,7 @@ def load_learned_run(run: Path, samples: int = 4096, seed: int = 0) -> LearnedRu
                          f"{list(SYNTHETIC_HUMANS)}")
     human = make_human(domain, kind, seed=0)
     reward = SurrogateReward(2, 2, members=p["members"], obs_range=(0.0, float(human.layout.size)))
-    reward.load_state_dict(state["hooks"]["0"]["reward"])
+    reward.load_state_dict(preference_state(state)["reward"])
     storage = restore_replay_buffer(state).storage
     data = storage[: storage.shape[0]].reshape(-1)
     sample = data[torch.randperm(data.shape[0], generator=torch.Generator().manual_seed(seed))[:samples]]

@@ -19,12 +19,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from eps_torchrl.training.preference_setup import PreferenceParts, build_preference_parts
 from omegaconf import OmegaConf
 
 from eps_torchrl.evaluation.rollouts import load_trajectories
 from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
 from eps_torchrl.training.config import validate
-from eps_torchrl.training.preference_setup import PreferenceParts, build_preference_parts
 from eps_torchrl.transforms import ReshapedReward
 
 

@@ -25,7 +25,7 @@ from eps_torchrl.humans import make_human
 from eps_torchrl.preferences import sample_pairs, segment_buffer
 from eps_torchrl.preferences.models import her_scores_accuracy, preference_accuracy
 from eps_torchrl.training.checkpoint import restore_replay_buffer
-from eps_torchrl.training.preference_setup import labeler_settings, measuring_kind
+from eps_torchrl.training.preference_outputs import human_settings
 from eps_torchrl.training.trained import checkpoint_of, load_trained_preferences
 
 
@@ -63,7 +63,7 @@ def main() -> None:
     if len(set(paths)) != len(paths):
         raise SystemExit(f"runs {[str(r) for r in args.runs]} name one checkpoint twice; give each run once")
     loaded = {str(run): load_trained_preferences(run) for run in args.runs}
-    drlhp = [name for name, run in loaded.items() if run.hook.dynamics is None]
+    drlhp = [name for name, run in loaded.items() if getattr(run.model, "dynamics", None) is None]
     if drlhp:
         raise SystemExit(f"{drlhp}: Bradley-Terry (DRLHP) runs have no T^_A; give learned-EPS runs")
     kinds = {(run.config.domain.name, run.config.human.kind) for run in loaded.values()}
@@ -75,12 +75,14 @@ def main() -> None:
         torch.manual_seed(args.seed)
         pairs = sample_pairs(segment_buffer(restore_replay_buffer(run.state), cfg.preferences.segment_length),
                              args.pairs)
-        her = make_human(run.layout, measuring_kind(cfg), seed=args.seed + 10_000, **labeler_settings(cfg))
+        human = human_settings(cfg)
+        her = make_human(run.domain.layout, human["measured_kind"], seed=args.seed + 10_000,
+                         **human["settings"])
         answers = her.label(pairs)
         keep = ~answers["skipped"]
         buffers[name] = (pairs[keep], answers[keep], her, pit_pairs(pairs[keep]))
     for model_run, trained in loaded.items():
-        hook = trained.hook
+        hook = trained.model
         for pairs_run, (pairs, answers, her, pit) in buffers.items():
             with torch.no_grad():
                 logits = hook.logits(pairs).mean(-1)  # the ensemble mean, as preference_accuracy takes it

@@ -12,7 +12,9 @@ one thread, alternating rounds and keeping the best of each.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import tempfile
 import time
 from pathlib import Path
 
@@ -21,25 +23,30 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 
-from eps_torchrl.envs import make_navigation
-from eps_torchrl.training.config import register_schema, validate
+from eps_torchrl.training.config import register_schema
 from eps_torchrl.training.group import sample_batches
-from eps_torchrl.training.preference_setup import PreferenceParts, build_preference_parts
 
-CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "configs"
 
 
-def filled_eps_parts(overrides: list[str]) -> tuple[DictConfig, PreferenceParts, TensorDictBase]:
-    """The EPS recipe's config (its default plus ``overrides``) and preference parts, the replay
-    buffer filled by 200 random steps of 10 D1 envs, and those steps ``[10, 200]``."""
+def eps_recipe():
+    """``recipes/eps_sac.py`` as a module (recipes are scripts, not package modules)."""
+    spec = importlib.util.spec_from_file_location("recipe_eps_sac", REPO / "recipes" / "eps_sac.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def filled_eps_parts(overrides: list[str]) -> tuple[DictConfig, object, TensorDictBase]:
+    """The EPS recipe's config (its default plus ``overrides``) and built run, its replay buffer
+    filled by 200 random steps of 10 D1 envs, and those steps ``[10, 200]``."""
     with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        cfg = compose("eps_sac", overrides=["logger=none", *overrides])
-    layout = validate(cfg)
-    parts = build_preference_parts(cfg, layout, task_weight=1.0)
-    env = make_navigation(layout, batch_size=10, seed=0)
-    steps = env.rollout(200, break_when_any_done=False).transpose(0, 1)
-    parts.buffer.extend(steps)
-    return cfg, parts, steps
+        cfg = compose("eps_sac", overrides=["logger=none", f"run_dir={tempfile.mkdtemp()}", *overrides])
+    built = eps_recipe().build(cfg)
+    steps = built.setup.domain.make_env(10, 0).rollout(200, break_when_any_done=False).transpose(0, 1)
+    built.run.buffer.extend(steps)
+    return cfg, built.run, steps
 
 
 def main() -> None:

@@ -22,7 +22,13 @@ from eps_torchrl.envs import Layout, make_navigation
 from eps_torchrl.evaluation import episode_metrics, episode_paths, run_episodes
 from eps_torchrl.evaluation.measures import explicability
 from eps_torchrl.humans import make_human
-from eps_torchrl.modules import GaussianDynamics, SurrogateReward, make_sac_actor, make_sac_qvalue, observation_range
+from eps_torchrl.modules import (
+    GaussianDynamics,
+    SurrogateReward,
+    make_sac_actor,
+    make_sac_qvalue,
+    observation_range,
+)
 from eps_torchrl.preferences import (
     EntropySelector,
     ExpectationModel,
@@ -48,7 +54,8 @@ def train(frames: int = 4000, lam: float = 2.0, unbiased: bool = False, seed: in
     """Trains EPS (``lam=0``: SAC) on FORD; returns the evaluation's metrics and her explicability."""
     torch.manual_seed(seed)
     env = make_navigation(FORD, batch_size=4, seed=seed, exploring_starts=0.5)
-    her = make_human(FORD, "unbiased", seed=seed) if unbiased else make_human(FORD, belief=SWEPT_AWAY, seed=seed)
+    her = (make_human(FORD, "unbiased", seed=seed) if unbiased
+           else make_human(FORD, belief=SWEPT_AWAY, seed=seed))
     rng = observation_range(env)  # (0, 7): positions on the grid
 
     # SAC, as TorchRL builds it: TanhNormal actor, twin Q critics, learned alpha.

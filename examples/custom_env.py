@@ -21,7 +21,13 @@ from torchrl.envs import GymEnv, StepCounter, TransformedEnv
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from eps_torchrl.humans import FunctionalHuman
-from eps_torchrl.modules import GaussianDynamics, SurrogateReward, make_sac_actor, make_sac_qvalue, observation_range
+from eps_torchrl.modules import (
+    GaussianDynamics,
+    SurrogateReward,
+    make_sac_actor,
+    make_sac_qvalue,
+    observation_range,
+)
 from eps_torchrl.preferences import (
     EntropySelector,
     ExpectationModel,
@@ -65,7 +71,8 @@ def train(frames: int = 20_000, lam: float = 1.0, seed: int = 0, queries: int = 
     model = ExpectationModel(SurrogateReward(3, 1, obs_range=rng), GaussianDynamics(3, 1, obs_range=rng),
                              dynamics_steps=10)
     shaping = ReshapedReward(model.surrogate(), lam=lam)
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(frames, ndim=1), batch_size=128, transform=shaping)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(frames, ndim=1), batch_size=128,
+                                    transform=shaping)
     learner = PreferenceLearner(
         buffer, shaping, her, model, sampler=SegmentSampler(buffer, segment_length=10),
         selector=EntropySelector(model.pair_logits), fitter=RewardFitter(epochs=10),

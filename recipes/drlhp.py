@@ -29,7 +29,13 @@ from eps_torchrl.preferences import (
     make_selector,
 )
 from eps_torchrl.training.config import ConfigError, PreferenceRecipeConfig, register_schema, resolved_bound
-from eps_torchrl.training.factories import make_collector, make_labeler, make_replay_buffer, make_reshaped_reward, make_sac_updater
+from eps_torchrl.training.factories import (
+    make_collector,
+    make_labeler,
+    make_replay_buffer,
+    make_reshaped_reward,
+    make_sac_updater,
+)
 from eps_torchrl.training.loop import MetricLog, Run
 from eps_torchrl.training.preference_outputs import (
     PREFERENCE_RESUME_KEYS,
@@ -37,7 +43,15 @@ from eps_torchrl.training.preference_outputs import (
     preference_results,
     summary_line,
 )
-from eps_torchrl.training.run import BuiltRun, finish_run, loop_settings, make_evaluator, prepare_run, run_cli, sac_settings
+from eps_torchrl.training.run import (
+    BuiltRun,
+    finish_run,
+    loop_settings,
+    make_evaluator,
+    prepare_run,
+    run_cli,
+    sac_settings,
+)
 from eps_torchrl.utils.cpu import resolve_bf16, warn_if_bf16_is_slow
 
 register_schema()
@@ -49,7 +63,8 @@ def build(cfg: DictConfig) -> BuiltRun:
     domain, p = setup.domain, cfg.preferences
     if cfg.oracle or p.model != "bradley_terry":
         raise ConfigError(f"oracle={cfg.oracle}, preferences.model={p.model!r} is not allowed for DRLHP (it "
-                          "learns a Bradley-Terry reward); allowed: oracle=false, preferences.model=bradley_terry "
+                          "learns a Bradley-Terry reward); allowed: oracle=false, "
+                          "preferences.model=bradley_terry "
                           "(recipes/eps_sac.py runs the others)")
     human = human_settings(cfg)
 

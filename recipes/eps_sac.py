@@ -33,7 +33,13 @@ from eps_torchrl.preferences import (
     make_selector,
 )
 from eps_torchrl.training.config import PreferenceRecipeConfig, register_schema, resolved_bound
-from eps_torchrl.training.factories import make_collector, make_labeler, make_replay_buffer, make_reshaped_reward, make_sac_updater
+from eps_torchrl.training.factories import (
+    make_collector,
+    make_labeler,
+    make_replay_buffer,
+    make_reshaped_reward,
+    make_sac_updater,
+)
 from eps_torchrl.training.loop import MetricLog, Run
 from eps_torchrl.training.preference_outputs import (
     ORACLE_DRAWS,
@@ -42,7 +48,15 @@ from eps_torchrl.training.preference_outputs import (
     preference_results,
     summary_line,
 )
-from eps_torchrl.training.run import BuiltRun, finish_run, loop_settings, make_evaluator, prepare_run, run_cli, sac_settings
+from eps_torchrl.training.run import (
+    BuiltRun,
+    finish_run,
+    loop_settings,
+    make_evaluator,
+    prepare_run,
+    run_cli,
+    sac_settings,
+)
 from eps_torchrl.transforms import as_surrogate
 from eps_torchrl.utils.cpu import resolve_bf16, warn_if_bf16_is_slow
 

@@ -42,9 +42,11 @@ def train_policy_shaping(cfg: DictConfig) -> dict:
     extra = {"frames": 0, "updates": 0, "wall_seconds": round(time.perf_counter() - start, 2),
              "sac_run": str(cfg.sac_run), "drlhp_run": str(cfg.drlhp_run), "human": cfg.human.kind,
              "measured_with": human.name}
-    return write_results(setup, cfg.method, cfg.seed, episode_metrics(episodes), episodes, extra,
-                         measure=lambda eps: {**explicability(human, eps),
-                                              **comparisons(human, eps, cfg.compare.sac_run, cfg.compare.expected_run)},
+    def measure(eps):
+        return {**explicability(human, eps),
+                **comparisons(human, eps, cfg.compare.sac_run, cfg.compare.expected_run)}
+
+    return write_results(setup, cfg.method, cfg.seed, episode_metrics(episodes), episodes, extra, measure,
                          policy=policy, eval_seed=cfg.eval.seed)
 
 

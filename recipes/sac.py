@@ -61,8 +61,10 @@ def build(cfg: DictConfig) -> BuiltRun:
               config=setup.config)
 
     def finish() -> dict[str, Any]:
-        extra = (believed_world_results(run, domain, cfg.eval.episodes, cfg.eval.seed, setup.run_dir, cfg.device)
-                 if cfg.world == "human" else {})
+        extra = {}
+        if cfg.world == "human":  # her world too: what she expects to see
+            extra = believed_world_results(run, domain, cfg.eval.episodes, cfg.eval.seed, setup.run_dir,
+                                           cfg.device)
         her = domain.default_human()  # scored by her, as EPS is (None: a domain without one)
         if her is None:
             return finish_run(run, setup, cfg, extra)

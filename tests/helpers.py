@@ -7,11 +7,11 @@ Test modules import from here (``from helpers import ...``), never from one anot
 from __future__ import annotations
 
 import importlib.util
-from dataclasses import dataclass
 import sys
 import tempfile
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 from typing import Any

@@ -49,8 +49,10 @@ def torchrl_private_names() -> set[str]:
     sampler, loss, target updater), as instances have them in the installed TorchRL."""
     env = make_navigation("d1", batch_size=2, seed=0)
     actor = make_sac_actor(2, env.action_spec_unbatched, hidden=(8,), obs_range=(0.0, 7.0))
-    loss = SACLoss(actor, make_sac_qvalue(2, 2, hidden=(8,), obs_range=(0.0, 7.0)), action_spec=env.action_spec_unbatched)
-    collector = Collector(env, actor, frames_per_batch=4, total_frames=-1, auto_register_policy_transforms=False)
+    qvalue = make_sac_qvalue(2, 2, hidden=(8,), obs_range=(0.0, 7.0))
+    loss = SACLoss(actor, qvalue, action_spec=env.action_spec_unbatched)
+    collector = Collector(env, actor, frames_per_batch=4, total_frames=-1,
+                          auto_register_policy_transforms=False)
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(8, ndim=2),
                                     sampler=SliceSampler(slice_len=2, traj_key=("collector", "traj_ids")))
     objects = [collector, buffer, buffer.storage, buffer.sampler, loss, SoftUpdate(loss, tau=0.1)]

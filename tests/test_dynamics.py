@@ -129,7 +129,8 @@ def test_gym_env_runs_the_same_dynamics_as_the_batched_env() -> None:
 def test_collector_partial_resets_keep_each_env_continuous() -> None:
     env = make_navigation("d1", batch_size=4, seed=0)
     policy = policy_of(lambda obs: torch.tensor([[1.0, 0.25]]).expand(4, 2).clone())
-    collector = Collector(env, policy, frames_per_batch=400, total_frames=400, auto_register_policy_transforms=False)
+    collector = Collector(env, policy, frames_per_batch=400, total_frames=400,
+                          auto_register_policy_transforms=False)
     batch = next(iter(collector))
     collector.shutdown()
     done = batch["next", "done"].squeeze(-1)[:, :-1]

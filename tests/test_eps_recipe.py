@@ -11,7 +11,7 @@ from helpers import load_recipe, preference_parts, shaped_sample, tiny_config
 
 from eps_torchrl.preferences import PreferenceDataset
 from eps_torchrl.training.checkpoint import CheckpointError, restore_replay_buffer
-from eps_torchrl.training.config import resolved_bound, validate
+from eps_torchrl.training.config import resolved_bound
 from eps_torchrl.training.trained import load_trained_preferences
 from eps_torchrl.transforms.reshaped_reward import SURROGATE
 

@@ -313,7 +313,7 @@ def test_the_expected_policy_learns_on_the_dry_road_she_believes(tmp_path: Path)
     expected = load_trajectories(tmp_path / "expected_trajectories.pt")
     assert believed["failure_rate"] == pytest.approx(crash_rate(expected))
     domain = validate(cfg)
-    dry = domain.make_road_env("dry", num_envs=cfg.eval.episodes, seed=cfg.eval.seed)  # the believed world's drives
+    dry = domain.make_road_env("dry", num_envs=cfg.eval.episodes, seed=cfg.eval.seed)  # her believed world
     random = episode_metrics(random_drives(dry, domain.horizon), dry.FAILURE_KEY)
     assert believed["episodes"] == random["episodes"] == cfg.eval.episodes
     assert believed["failure_rate"] < random["failure_rate"], (believed, random)

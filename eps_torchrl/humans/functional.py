@@ -38,7 +38,8 @@ class FunctionalHuman(ScoringLabeler):
     segment_keys = (OBS, ACT, NEXT_OBS)
 
     def __init__(self, belief_log_prob: StepFunction, reward: StepFunction,
-                 settings: LabelerSettings | None = None, name: str = "functional-human", seed: int = 0) -> None:
+                 settings: LabelerSettings | None = None, name: str = "functional-human",
+                 seed: int = 0) -> None:
         super().__init__(settings, name=name, seed=seed)
         for label, fn in (("belief_log_prob", belief_log_prob), ("reward", reward)):
             if not callable(fn):
@@ -56,7 +57,8 @@ class FunctionalHuman(ScoringLabeler):
         if value.shape == (*segments.shape, 1):
             value = value.squeeze(-1)
         if value.shape != segments.shape:
-            raise ValueError(f"{what} returned shape {list(value.shape)} for steps shaped {list(segments.shape)}; "
+            raise ValueError(f"{what} returned shape {list(value.shape)} for steps shaped "
+                             f"{list(segments.shape)}; "
                              f"allowed: {list(segments.shape)} (one value a step) or {[*segments.shape, 1]}")
         if not torch.isfinite(value).all():
             raise ValueError(f"{what} returned a non-finite value (nan or inf); allowed: finite values")

@@ -111,7 +111,8 @@ class ExpectationModel(_RewardModel):
     def __init__(self, reward: SurrogateReward, dynamics: GaussianDynamics, dynamics_steps: int = 20,
                  batch_size: int = 256, bf16: bool = False) -> None:
         super().__init__(reward)
-        self.dynamics, self.dynamics_steps, self.batch_size, self.bf16 = dynamics, dynamics_steps, batch_size, bf16
+        self.dynamics, self.dynamics_steps = dynamics, dynamics_steps
+        self.batch_size, self.bf16 = batch_size, bf16
         self.optimizer = torch.optim.Adam(dynamics.parameters(), lr=1e-3)
 
     def logits(self, pairs: TensorDictBase) -> torch.Tensor:

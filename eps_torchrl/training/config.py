@@ -392,7 +392,8 @@ def validate(cfg: DictConfig, schema: type | None = None) -> Domain:
                               f"allowed: {list(STEPS)}")
         if cfg.preferences.bound == "task_reward" and cfg.task_weight == 0:
             raise ConfigError(f"preferences.bound={cfg.preferences.bound!r} is not allowed for "
-                              f"method={cfg.method!r} with task_weight=0 (it needs r_A in the reward, R_H = r_A); "
+                              f"method={cfg.method!r} with task_weight=0 (it needs r_A in the reward, "
+                              "R_H = r_A); "
                               "allowed: 'none'")
         if cfg.preferences.pessimism > 0 and cfg.preferences.members < 2:
             raise ConfigError("preferences.pessimism > 0 needs preferences.members >= 2")

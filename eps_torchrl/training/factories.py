@@ -44,7 +44,8 @@ def make_sac_updater(env: EnvBase, *, updater: str = "stacked", hidden: tuple[in
         if updater == "stacked":
             raise ValueError("updater='stacked' is not allowed for one-hot actions (DiscreteSACLoss does not "
                              "stack); allowed: 'torchrl'")
-        loss = make_discrete_sac_loss(obs_dim=obs_dim, action_spec=action_spec, hidden=tuple(hidden), gamma=gamma,
+        loss = make_discrete_sac_loss(obs_dim=obs_dim, action_spec=action_spec, hidden=tuple(hidden),
+                                      gamma=gamma,
                                       alpha_init=alpha_init, target_entropy=target_entropy,
                                       target_entropy_weight=target_entropy_weight, device=device)
         return SACUpdater(loss, lr=lr, tau=tau, compile=compile)
@@ -67,7 +68,8 @@ def make_collector(env: EnvBase, policy: TensorDictModuleBase, frames_per_batch:
     would lose the state that checkpoint must hold.
     """
     return Collector(env, policy, frames_per_batch=frames_per_batch, total_frames=-1,
-                     init_random_frames=init_random_frames, device=device, auto_register_policy_transforms=False)
+                     init_random_frames=init_random_frames, device=device,
+                     auto_register_policy_transforms=False)
 
 
 def make_replay_buffer(size: int, batch_size: int, device: str = "cpu",

@@ -134,7 +134,8 @@ def finish_run(run: Run, setup: RunSetup, cfg: DictConfig, extra: dict[str, Any]
     """
     metrics, episodes = run.evaluate()
     run.write_history()
-    return write_results(setup, cfg.method, cfg.seed, metrics, episodes, {**run_counts(run, cfg), **(extra or {})},
+    extra = {**run_counts(run, cfg), **(extra or {})}
+    return write_results(setup, cfg.method, cfg.seed, metrics, episodes, extra,
                          measure, policy=run.policy, eval_seed=cfg.eval.seed)
 
 

@@ -32,6 +32,17 @@ def load_run_checkpoint(run: str | Path, key: str = "run") -> dict[str, Any]:
     return load_checkpoint(path)
 
 
+def preference_state(state: dict[str, Any]) -> dict[str, Any]:
+    """The preference learner's part of a run's checkpoint (``"hooks"``: checkpoints written
+    before the learner had its own key)."""
+    if state.get("preferences") is not None:
+        return state["preferences"]
+    if "hooks" in state and "0" in state["hooks"]:
+        return state["hooks"]["0"]
+    raise CheckpointError(f"checkpoint {state.get('path', '')!r} holds no preference learner; give an EPS or "
+                          "DRLHP run")
+
+
 def load_trained_actor(run: str | Path, domain: Domain, key: str = "run") -> ProbabilisticActor:
     """The SAC actor of a finished run on ``domain`` (``key`` names the setting in errors)."""
     state = load_run_checkpoint(run, key)
@@ -77,5 +88,5 @@ def load_trained_preferences(run: str | Path, key: str = "run") -> TrainedPrefer
     p = cfg.preferences
     dynamics, reward = domain.make_learners(p.model, p.members)
     model = make_preference_model(p.model, reward, dynamics)
-    model.load_state_dict(state["preferences"])
+    model.load_state_dict(preference_state(state))
     return TrainedPreferences(cfg, domain, model, state)

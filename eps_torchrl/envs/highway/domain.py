@@ -141,7 +141,8 @@ class DrivingDomain:
     @staticmethod
     def _belief(kind: str) -> str:
         if kind not in ("default", "unbiased"):
-            raise ValueError(f"human={kind!r} is not allowed for domain=highway; allowed: 'default', 'unbiased'")
+            raise ValueError(f"human={kind!r} is not allowed for domain=highway; "
+                             "allowed: 'default', 'unbiased'")
         return "true" if kind == "unbiased" else "dry"
 
     def labeler(self, kind: str, seed: int, belief: Any = None, **settings: Any):
