@@ -32,6 +32,7 @@ from eps_torchrl.modules import (
 from eps_torchrl.preferences import (
     EntropySelector,
     ExpectationModel,
+    Labeler,
     PreferenceLearner,
     QuerySchedule,
     RewardFitter,
@@ -50,8 +51,9 @@ SWEPT_AWAY = {"terrain": {"ford": {"speed_factor": 0.6, "noise": 0.6}}}  # what 
 
 
 def train(frames: int = 4000, lam: float = 2.0, unbiased: bool = False, seed: int = 0,
-          eval_episodes: int = 20) -> dict[str, float]:
-    """Trains EPS (``lam=0``: SAC) on FORD; returns the evaluation's metrics and her explicability."""
+          eval_episodes: int = 20, labeler: Labeler | None = None) -> dict[str, float]:
+    """Trains EPS (``lam=0``: SAC) on FORD; returns the evaluation's metrics and her explicability.
+    ``labeler``: who answers (default: the synthetic human; ``examples/people.py``: people)."""
     torch.manual_seed(seed)
     env = make_navigation(FORD, batch_size=4, seed=seed, exploring_starts=0.5)
     her = (make_human(FORD, "unbiased", seed=seed) if unbiased
@@ -73,7 +75,7 @@ def train(frames: int = 4000, lam: float = 2.0, unbiased: bool = False, seed: in
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(20_000, ndim=2), batch_size=128,
                                     transform=shaping)  # [time, env]: segments can be sliced
     learner = PreferenceLearner(
-        buffer, shaping, her, model, sampler=SegmentSampler(buffer, segment_length=6),
+        buffer, shaping, labeler or her, model, sampler=SegmentSampler(buffer, segment_length=6),
         selector=EntropySelector(model.pair_logits), fitter=RewardFitter(epochs=10, lr=1e-3),
         schedule=QuerySchedule(queries=600, pairs_per_query=100, candidates=300, query_every=400,
                                start_after=400))

@@ -7,8 +7,14 @@ Test modules import from here (``from helpers import ...``), never from one anot
 from __future__ import annotations
 
 import importlib.util
+import json
+import math
 import sys
 import tempfile
+import threading
+import time
+import urllib.error
+import urllib.request
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -159,3 +165,40 @@ def shaped_sample(cfg: DictConfig, batch: int = 64):
     sample = parts.buffer.sample(batch)
     u = parts.shaping.normalizer(parts.shaping.surrogate_u(sample.select("observation", "action")))
     return sample, u.reshape(-1)
+
+
+# ---------------------------------------------------------------------- people, simulated
+def request(url: str, body: bytes | dict | None = None, headers: dict | None = None):
+    """(status, decoded JSON) of a GET, or of a POST when ``body`` is given."""
+    data = json.dumps(body).encode() if isinstance(body, dict) else body
+    req = urllib.request.Request(url, data=data, headers=headers or {},
+                                 method="POST" if data is not None else "GET")
+    try:
+        with urllib.request.urlopen(req, timeout=10) as reply:
+            return reply.status, json.loads(reply.read())
+    except urllib.error.HTTPError as err:
+        return err.code, json.loads(err.read())
+
+
+def answer_like_a_person(info: Path, who: str, stop: threading.Event) -> None:
+    """Polls the service a recipe started and answers every pair: 'left' if its path is longer."""
+    while not info.exists() and not stop.is_set():
+        time.sleep(0.05)
+    while not stop.is_set():
+        url = json.loads(info.read_text())["url"]
+        base, token = url.split("/instructions")[0], json.loads(info.read_text())["token"]
+        try:
+            status, body = request(f"{base}/api/next?token={token}&who={who}")
+        except OSError:  # between runs: no service yet, or a stopped one
+            time.sleep(0.05)
+            continue
+        pair = body.get("pair")
+        if pair is None:
+            time.sleep(0.05)
+            continue
+        points = {s: pair[s]["points"] for s in ("left", "right")}
+        length = {s: sum(math.dist(p, q) for p, q in zip(pts[:-1], pts[1:], strict=True))
+                  for s, pts in points.items()}
+        request(f"{base}/api/answer?token={token}",
+                {"pair_id": pair["id"], "who": who, "choice": "left" if length["left"] > length["right"]
+                 else "right"})

@@ -45,3 +45,26 @@ def test_custom_env_learns_her_expectations_on_pendulum_at_a_tiny_budget() -> No
     result = load_example("custom_env")["train"](frames=1200, queries=200)
     assert result["answers"] == 200 and result["frames"] == 1200
     assert all(math.isfinite(v) for v in result.values()), result
+
+
+def test_people_answer_the_composed_eps_through_the_browser_service(tmp_path) -> None:
+    """``examples/people.py``: the same stages with the labelling service as the labeler; a
+    simulated person answers every pair over its JSON API, and the run trains on her answers."""
+    import threading
+
+    from helpers import answer_like_a_person
+
+    from eps_torchrl.labelling import LabelStore
+
+    info, stop = tmp_path / "labelling.json", threading.Event()
+    person = threading.Thread(target=answer_like_a_person, args=(info, "ann", stop), daemon=True)
+    person.start()
+    try:
+        result = load_example("people")["train_with_people"](
+            frames=800, db=tmp_path / "labels.sqlite", port=0, timeout_s=60, info_path=info)
+    finally:
+        stop.set()
+        person.join(timeout=10)
+    assert result["answers"] == 200  # every pair of both rounds answered in time
+    progress = LabelStore(tmp_path / "labels.sqlite").progress()
+    assert progress["pairs"] == 200 and math.isfinite(result["explicability"])

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from helpers import load_recipe, rollout_pairs, tiny_config
+from helpers import answer_like_a_person, load_recipe, request, rollout_pairs, tiny_config
 
 from eps_torchrl.labelling import LabelError, LabellingServer, LabelStore, WebLabeler, navigation_clips
 from eps_torchrl.preferences import PreferenceDataset
@@ -30,16 +30,6 @@ def filled_store(path: Path, n: int = 4, **kwargs) -> LabelStore:
     return store
 
 
-def request(url: str, body: bytes | dict | None = None, headers: dict | None = None):
-    """(status, decoded JSON) of a GET, or of a POST when ``body`` is given."""
-    data = json.dumps(body).encode() if isinstance(body, dict) else body
-    req = urllib.request.Request(url, data=data, headers=headers or {},
-                                 method="POST" if data is not None else "GET")
-    try:
-        with urllib.request.urlopen(req, timeout=10) as reply:
-            return reply.status, json.loads(reply.read())
-    except urllib.error.HTTPError as err:
-        return err.code, json.loads(err.read())
 
 
 # ---------------------------------------------------------------------- the store
@@ -219,30 +209,6 @@ def test_killed_service_keeps_every_acknowledged_answer(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- in the loop
-def answer_like_a_person(info: Path, who: str, stop: threading.Event) -> None:
-    """Polls the service a recipe started and answers every pair: 'left' if its path is longer."""
-    while not info.exists() and not stop.is_set():
-        time.sleep(0.05)
-    while not stop.is_set():
-        url = json.loads(info.read_text())["url"]
-        base, token = url.split("/instructions")[0], json.loads(info.read_text())["token"]
-        try:
-            status, body = request(f"{base}/api/next?token={token}&who={who}")
-        except OSError:  # between runs: no service yet, or a stopped one
-            time.sleep(0.05)
-            continue
-        pair = body.get("pair")
-        if pair is None:
-            time.sleep(0.05)
-            continue
-        points = {s: pair[s]["points"] for s in ("left", "right")}
-        length = {s: sum(math.dist(p, q) for p, q in zip(pts[:-1], pts[1:], strict=True))
-                  for s, pts in points.items()}
-        request(f"{base}/api/answer?token={token}",
-                {"pair_id": pair["id"], "who": who, "choice": "left" if length["left"] > length["right"]
-                 else "right"})
-
-
 @pytest.mark.parametrize("kind", ["web", pytest.param("web_async", marks=pytest.mark.slow)])  # async: slow
 def test_human_web_trains_on_answers_given_through_the_service(tmp_path: Path, kind: str) -> None:
     eps, config = load_recipe("eps_sac"), partial(tiny_config, "eps_sac")

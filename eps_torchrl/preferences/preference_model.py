@@ -12,7 +12,7 @@ from typing import Any, Protocol
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModuleBase
 
 from eps_torchrl.modules.learners import GaussianDynamics, SurrogateReward
 from eps_torchrl.training.fit import (
@@ -22,7 +22,7 @@ from eps_torchrl.training.fit import (
     fit_reward,
     with_log_t_hat,
 )
-from eps_torchrl.transforms.reshaped_reward import as_surrogate, ensemble_mean
+from eps_torchrl.transforms.reshaped_reward import EnsembleMeanSurrogate
 
 
 class PreferenceModelError(RuntimeError):
@@ -44,7 +44,7 @@ class PreferenceModel(Protocol):
 
     def prepare(self, pairs: TensorDictBase) -> TensorDictBase: ...
 
-    def surrogate(self, pessimism: float = 0.0) -> TensorDictModule: ...
+    def surrogate(self, pessimism: float = 0.0) -> TensorDictModuleBase: ...
 
     def state_dict(self) -> dict[str, Any]: ...
 
@@ -59,10 +59,10 @@ class _RewardModel:
     def __init__(self, reward: SurrogateReward) -> None:
         self.reward, self.fitted = reward, False
 
-    def surrogate(self, pessimism: float = 0.0) -> TensorDictModule:
+    def surrogate(self, pessimism: float = 0.0) -> EnsembleMeanSurrogate:
         """``u = mean - pessimism * std`` over the reward's members, written to ``"surrogate_u"``
         (what :class:`~eps_torchrl.transforms.ReshapedReward` stores per transition)."""
-        return as_surrogate(ensemble_mean(self.reward, pessimism))
+        return EnsembleMeanSurrogate(self.reward, pessimism)
 
     def observe(self, transitions: TensorDictBase, seed: int) -> dict[str, float]:
         """Learns from fresh transitions of the buffer (only the expectation model does)."""

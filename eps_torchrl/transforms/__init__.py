@@ -2,9 +2,10 @@
 
 from eps_torchrl.transforms.reshaped_reward import (
     AffineRewardNormalizer,
+    EnsembleMeanSurrogate,
     ReshapedReward,
     as_surrogate,
     ensemble_mean,
 )
 
-__all__ = ["AffineRewardNormalizer", "ReshapedReward", "as_surrogate", "ensemble_mean"]
+__all__ = ["AffineRewardNormalizer", "EnsembleMeanSurrogate", "ReshapedReward", "as_surrogate", "ensemble_mean"]

@@ -272,6 +272,30 @@ def as_surrogate(fn: Callable[..., torch.Tensor], in_keys: tuple = ("observation
     return TensorDictModule(_Function(fn), in_keys=list(in_keys), out_keys=[out_key])
 
 
+class EnsembleMeanSurrogate(TensorDictModuleBase):
+    """``u = mean - pessimism * std`` over the members of a :class:`~eps_torchrl.modules.SurrogateReward`,
+    computed through its TensorDict forward (its in_keys, its ``("surrogate", "loc")``) and
+    written to ``out_key`` (``"surrogate_u"``, what :class:`ReshapedReward` stores).
+
+    ``pessimism > 0`` (with several members) lowers ``u`` where the members disagree, i.e.
+    away from the labelled data, where a policy would otherwise exploit the fit's errors.
+    """
+
+    def __init__(self, reward: TensorDictModuleBase, pessimism: float = 0.0, out_key: str = SURROGATE) -> None:
+        if pessimism < 0:
+            raise ValueError(f"pessimism={pessimism} is not allowed; allowed: >= 0")
+        super().__init__()
+        self.reward, self.pessimism = reward, float(pessimism)
+        self.in_keys, self.out_keys = list(reward.in_keys), [out_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        members = self.reward(tensordict.select(*self.in_keys)).get(("surrogate", "loc"))  # [..., E]
+        u = members.mean(-1)
+        if self.pessimism > 0 and members.shape[-1] > 1:
+            u = u - self.pessimism * members.std(-1)
+        return tensordict.set(self.out_keys[0], u)
+
+
 def ensemble_mean(reward_module, pessimism: float = 0.0
                   ) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
     """``(obs, action) -> mean - pessimism * std over members of u^_H`` for a SurrogateReward.
