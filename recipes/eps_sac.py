@@ -73,7 +73,7 @@ def build(cfg: DictConfig) -> BuiltRun:
     env = domain.make_env(cfg.collect.num_envs, cfg.seed, exploring_starts=cfg.collect.exploring_starts,
                           device=cfg.device)
     updater = make_sac_updater(env, **sac_settings(cfg))
-    policy = updater.loss.actor_network  # shares its parameters with the loss: updates act at once
+    policy = updater.loss.actor_network  # the acting policy: the loss's actor (the stacked step syncs it)
 
     # Her, as the measures see her; and u^_H: learned (the model owns T^_A and u^_H) or exact.
     her = domain.human(human["measured_kind"], cfg.seed, belief=human["belief"], **human["settings"])

@@ -49,7 +49,7 @@ def build(cfg: DictConfig) -> BuiltRun:
                           exploring_starts=cfg.collect.exploring_starts, device=cfg.device)
     # SAC: TanhNormal actor (categorical for one-hot actions), twin Q, learned alpha, Adam.
     updater = make_sac_updater(env, **sac_settings(cfg))
-    policy = updater.loss.actor_network  # shares its parameters with the loss: updates act at once
+    policy = updater.loss.actor_network  # the acting policy: the loss's actor (the stacked step syncs it)
 
     # The collector and the replay buffer ([time, env] storage), then the run the loop steps.
     collector = make_collector(env, policy, cfg.collect.frames_per_batch, cfg.collect.init_random_frames,

@@ -43,8 +43,9 @@ def test_both_domains_implement_the_one_interface() -> None:
     driving = load_domain({"kind": "driving", "name": "highway"})
     for domain in (navigation, driving):
         assert isinstance(domain, Domain), type(domain)
-    assert navigation.failure_key == "pit" and not navigation.discrete_actions
-    assert driving.failure_key == "crash" and driving.discrete_actions and "oracle" in driving.unsupported
+    assert navigation.failure_key == "pit" == navigation.make_env(1, 0).FAILURE_KEY
+    assert not navigation.discrete_actions
+    assert driving.failure_key == "crashed" and driving.discrete_actions and "oracle" in driving.unsupported
     with pytest.raises(ValueError, match=r"domain.kind='boat' is not allowed; allowed: 'navigation'"):
         load_domain({"kind": "boat"})
 
@@ -120,3 +121,13 @@ def test_the_reshaped_reward_takes_a_tensordict_module_and_honours_its_keys() ->
     stored = shaping.inv(td.clone())
     assert torch.equal(stored[SURROGATE], torch.full((3,), 2.0))
     assert shaping.in_keys[:1] == ["observation"] and "action" not in shaping.in_keys
+
+
+def test_sac_on_a_layout_without_a_human_finishes_and_says_so(tmp_path: Path) -> None:
+    """SAC needs no human: on a layout with no belief shipped it trains, writes eval.json, and
+    eval.json carries no explicability rather than failing at the end."""
+    layout = {"name": "plain", "size": 6, "start": [1, 1], "goal": {"x": [4, 4], "y": [4, 4]}, "pit": None,
+              "horizon": 12, "v_max": 1.0}
+    result = load_recipe("sac").train_sac(tiny_config("sac", tmp_path, domain=layout))
+    assert result["domain"] == "plain" and "explicability" not in result and "measured_with" not in result
+    assert (tmp_path / "eval.json").is_file() and (tmp_path / "paths.png").is_file()

@@ -370,3 +370,21 @@ def test_the_domain_horizon_matches_the_scenario() -> None:
     for scenario in ({}, {"duration": 10, "policy_frequency": 1}):
         domain = DrivingDomain.from_dict({"scenario": scenario})
         assert domain.horizon == make_driving_env("sleet", **scenario).horizon
+
+
+def test_tiny_eps_and_expected_sac_run_on_the_driving_domain_end_to_end(tmp_path: Path) -> None:
+    """The driving domain through the recipes at the tiny budget (the Domain interface's driving
+    side: its env, learners, panel, typical rater, GIF): both finish and write their outputs."""
+    from eps_torchrl.envs.highway.torchrl_env import DrivingEnv
+
+    assert DrivingDomain().failure_key == DrivingEnv.FAILURE_KEY  # what the loop counts as a failure
+    eps = load_recipe("eps_sac").train_eps(recipe_config("eps_sac", tmp_path / "eps", *TINY_HIGHWAY,
+                                                          *HIGHWAY_PREFS))
+    assert eps["queries"] == 30 and eps["measured_with"] == "typical" and eps["domain"] == "highway"
+    assert eps["failure_rate"] == pytest.approx(crash_rate(load_trajectories(tmp_path / "eps" /
+                                                                             "eval_trajectories.pt")))
+    assert (tmp_path / "eps" / "drive.gif").is_file() and not (tmp_path / "eps" / "paths.png").exists()
+    sac = load_recipe("sac").train_sac(recipe_config("sac", tmp_path / "sac", *TINY_HIGHWAY, "world=human",
+                                                      "method=expected"))
+    assert sac["believed_world"]["episodes"] == 2 and "explicability" not in sac
+    assert (tmp_path / "sac" / "expected_trajectories.pt").is_file()

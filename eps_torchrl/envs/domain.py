@@ -37,7 +37,11 @@ class Domain(Protocol):
         human_reward_is_task_reward: her ``R_H`` equals ``r_A`` (only her belief is biased), so
             ``u_H <= r_A`` and the reshaped reward may be bounded by the task reward.
         unsupported: features the domain cannot offer, each with the reason (``"oracle"``,
-            ``"people"``, ``"paths"``, ``"policy_shaping"``); the config checks read it.
+            ``"people"``, ``"paths"``, ``"policy_shaping"``, ``"task_reward_bound"``); the config
+            checks read it.
+
+    Evaluation envs carry a ``horizon`` and every env writes ``("next", "success")`` and
+    ``("next", failure_key)``. A domain people can label also offers ``web_clips()``.
     """
 
     name: str

@@ -32,7 +32,7 @@ from eps_torchrl.preferences.preference_model import PreferenceModel, RewardFitt
 from eps_torchrl.preferences.queries import QuerySelector, recent_segment_buffer, sample_pairs, segment_buffer
 from eps_torchrl.transforms.reshaped_reward import SURROGATE, ReshapedReward
 
-RAW_BATCH = 256  # transitions per T^_A gradient step
+RAW_BATCH = 256  # the raw view's default batch (the normaliser and T^_A say how many they draw)
 
 
 class Labeler(Protocol):
@@ -56,7 +56,9 @@ class SegmentSampler:
 
     ``recent_frames > 0`` draws the candidates from the last that many collected frames only
     (call :meth:`extend` with every batch); :meth:`sample_buffer` always draws from the whole buffer.
-    The buffer's storage must be ``[time, env]`` (``ndim=2``) so trajectories can be sliced.
+    The buffer's storage keeps time as its first dimension (``[time, env]``, ``ndim=2``, for a
+    batched env; ``[time]`` for a single one) and the collector's ``("collector", "traj_ids")``,
+    so segments are sliced inside one trajectory.
     """
 
     def __init__(self, buffer: ReplayBuffer, segment_length: int, recent_frames: int = 0) -> None:
@@ -64,7 +66,8 @@ class SegmentSampler:
             raise ValueError(f"recent_frames={recent_frames} is not allowed; allowed: >= 0")
         self.segment_length = segment_length
         self.segments = segment_buffer(buffer, segment_length)
-        self.recent = recent_segment_buffer(recent_frames, segment_length) if recent_frames else None
+        self.recent = (recent_segment_buffer(recent_frames, segment_length, ndim=buffer.storage.ndim)
+                       if recent_frames else None)
 
     def extend(self, batch: TensorDictBase) -> None:
         if self.recent is not None:
@@ -144,9 +147,9 @@ class PreferenceLearner:
         """Runs after ``batch`` went into the buffer, ``frames`` collected so far; returns metrics."""
         s, metrics = self.schedule, {}
         self.sampler.extend(batch)
-        wanted = getattr(self.model, "dynamics_steps", 0) if self.model is not None else 0
+        wanted = self.model.transitions_per_observe if self.model is not None else 0
         if wanted and frames >= s.start_after:  # fresh transitions for every T^_A step
-            metrics.update(self.model.observe(self.raw.sample(RAW_BATCH * wanted), seed=frames))
+            metrics.update(self.model.observe(self.raw.sample(wanted), seed=frames))
         if frames < self.next_query:
             return metrics
         self.next_query += s.query_every
@@ -188,6 +191,7 @@ class PreferenceLearner:
             "recent": self.sampler.state_dict(),
             "normalizer": self.shaping.normalizer.state_dict(),
             "labeler": self.labeler.state_dict(),
+            "selector": self.selector.state_dict() if hasattr(self.selector, "state_dict") else None,
             "dataset": None if data.pairs is None else {
                 "pairs": data.pairs, "labels": data.labels, "skipped": data.skipped,
                 "annotator_ids": data.annotator_ids, "times": data.times,
@@ -200,6 +204,8 @@ class PreferenceLearner:
             self.model.load_state_dict(state)
         self.shaping.normalizer.load_state_dict(state["normalizer"])
         self.labeler.load_state_dict(state["labeler"])
+        if state.get("selector") is not None:
+            self.selector.load_state_dict(state["selector"])
         if state["dataset"] is not None:
             for key, value in state["dataset"].items():
                 setattr(self.dataset, key, list(value) if key == "annotators" else value)

@@ -34,6 +34,7 @@ class PreferenceModel(Protocol):
 
     reward: SurrogateReward
     fitted: bool
+    transitions_per_observe: int  # fresh buffer transitions :meth:`observe` learns from (0: none)
 
     def logits(self, pairs: TensorDictBase) -> torch.Tensor:
         """Per-member logits ``[N, E]``; raises :class:`PreferenceModelError` before any fit."""
@@ -55,6 +56,7 @@ class _RewardModel:
     """What both models share: the reward learner, the fitted flag, the surrogate module."""
 
     reward: SurrogateReward
+    transitions_per_observe = 0
 
     def __init__(self, reward: SurrogateReward) -> None:
         self.reward, self.fitted = reward, False
@@ -115,6 +117,10 @@ class ExpectationModel(_RewardModel):
         self.batch_size, self.bf16 = batch_size, bf16
         self.optimizer = torch.optim.Adam(dynamics.parameters(), lr=1e-3)
 
+    @property
+    def transitions_per_observe(self) -> int:
+        return self.dynamics_steps * self.batch_size
+
     def logits(self, pairs: TensorDictBase) -> torch.Tensor:
         self._check_fitted()
         return self.pair_logits(pairs)
@@ -124,7 +130,8 @@ class ExpectationModel(_RewardModel):
         return expectation_pair_logits(self.reward, self.dynamics, pairs)
 
     def observe(self, transitions: TensorDictBase, seed: int) -> dict[str, float]:
-        """``dynamics_steps`` NLL steps of ``T^_A``, each on its own ``batch_size`` of ``transitions``."""
+        """``dynamics_steps`` NLL steps of ``T^_A`` on minibatches of ``batch_size`` drawn from
+        ``transitions`` (:attr:`transitions_per_observe` fresh ones from the buffer)."""
         losses = fit_dynamics(self.dynamics, transitions, steps=self.dynamics_steps, batch_size=self.batch_size,
                               optimizer=self.optimizer, seed=seed, bf16=self.bf16)
         return {"prefs/dynamics_nll": losses[-1]}

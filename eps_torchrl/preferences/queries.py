@@ -27,13 +27,13 @@ def segment_buffer(buffer: ReplayBuffer, segment_length: int) -> TensorDictRepla
     return TensorDictReplayBuffer(storage=buffer.storage, sampler=sampler)
 
 
-def recent_segment_buffer(frames: int, segment_length: int) -> TensorDictReplayBuffer:
+def recent_segment_buffer(frames: int, segment_length: int, ndim: int = 2) -> TensorDictReplayBuffer:
     """A small buffer of the last ``frames`` collected frames that samples segments like
     :func:`segment_buffer`: queries about what the agent does now, where it exploits ``u^_H``."""
     if frames < 1:
         raise ValueError(f"frames={frames} must be >= 1")
     sampler = SliceSampler(slice_len=segment_length, traj_key=TRAJ_KEY, strict_length=True)
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(frames, ndim=2), sampler=sampler)
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(frames, ndim=ndim), sampler=sampler)
 
 
 def sample_pairs(segments: TensorDictReplayBuffer, n_pairs: int) -> TensorDictBase:
@@ -54,6 +54,12 @@ class UniformSelector:
 
     def __call__(self, candidates: TensorDictBase, m: int) -> torch.Tensor:
         return torch.randperm(candidates.shape[0], generator=self._rng)[:m]
+
+    def state_dict(self) -> dict:
+        return {"rng": self._rng.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self._rng.set_state(state["rng"])
 
 
 class DisagreementSelector:

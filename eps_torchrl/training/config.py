@@ -417,7 +417,8 @@ def _check_domain(cfg: DictConfig, domain: Domain, preference: bool, shaping: bo
     name, why = domain.name, domain.unsupported
 
     def refuse(asked: str, feature: str, allowed: str) -> None:
-        raise ConfigError(f"{asked} is not allowed for domain={name} ({why[feature]}); allowed: {allowed}")
+        reason = why.get(feature, "the domain does not offer it")
+        raise ConfigError(f"{asked} is not allowed for domain={name} ({reason}); allowed: {allowed}")
 
     if domain.discrete_actions and cfg.sac.updater == "stacked":
         raise ConfigError(f"sac.updater='stacked' is not allowed on domain={name} (discrete actions: "

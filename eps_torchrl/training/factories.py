@@ -27,14 +27,16 @@ UPDATERS = ("torchrl", "stacked")
 def make_sac_updater(env: EnvBase, *, updater: str = "stacked", hidden: tuple[int, ...] = (256, 256),
                      gamma: float = 0.99, tau: float = 0.005, lr: float = 3e-4, alpha_init: float = 1.0,
                      target_entropy: float | str = "auto", target_entropy_weight: float = 0.3,
-                     compile: str | None = None, bf16: bool = False, device: str = "cpu",
-                     **unused: Any) -> SACUpdater | FusedSACUpdater:
+                     compile: str | None = None, bf16: bool = False,
+                     device: str = "cpu") -> SACUpdater | FusedSACUpdater:
     """TorchRL's ``SACLoss`` (``DiscreteSACLoss`` for one-hot actions: TanhNormal or categorical
     actor, twin Q, learned alpha) with Adam and soft target updates, sized from ``env``'s specs.
 
     ``updater="stacked"`` wraps it in :class:`FusedSACUpdater` (the same losses as one batched
     step with fused Adam, cheaper); ``"torchrl"`` steps TorchRL's loss as it is. The acting
-    policy is ``.loss.actor_network``.
+    policy is ``.loss.actor_network``: TorchRL's step updates it in place; the stacked step
+    updates its own batched copy and writes it back on ``sync()`` (``Run.update`` calls it after
+    each round of updates; a loop of your own must too).
     """
     if updater not in UPDATERS:
         raise ValueError(f"updater={updater!r} is not allowed; allowed: {list(UPDATERS)}")

@@ -1,6 +1,6 @@
 """Several recipe runs trained in one process in lockstep, their SAC updates stacked into one step.
 
-Each member is built exactly as its recipe builds it (its own env, collector, buffer, hooks,
+Each member is built exactly as its recipe builds it (its own env, collector, buffer, preference learner,
 logger, run directory and outputs); only the SAC step is shared, as one
 :class:`StackedSACUpdater` call for all members. The group checkpoint is one file, written
 atomically, holding every member's full state, so a stopped group resumes where it was. Each

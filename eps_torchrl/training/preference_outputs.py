@@ -59,7 +59,7 @@ def preference_results(learner: PreferenceLearner, domain: Domain, her: Any, cfg
         extra["bound_steps"] = shaping.bound_steps
     if len(learner.dataset):
         learner.dataset.save(run_dir / "preferences.npz")
-    if learner.model is not None and len(learner.dataset) and cfg.human.kind not in WEB_KINDS:
+    if learner.model is not None and learner.model.fitted and cfg.human.kind not in WEB_KINDS:
         # Held-out answers need a synthetic human; for people there is no held-out oracle.
         held_out = learner.sampler.sample_buffer(1000)
         fresh = domain.labeler(human["measured_kind"], cfg.seed + 10_000, belief=human["belief"],

@@ -95,9 +95,14 @@ def prepare_run(cfg: DictConfig, schema: type | None = None) -> RunSetup:
     return RunSetup(domain=domain, run_dir=run_dir, logger=logger, checkpoint=checkpoint, config=config)
 
 
+# cfg.sac's keys that size the buffer and the schedule, not the update
+NOT_UPDATER_KEYS = ("batch_size", "buffer_size", "updates_per_frame")
+
+
 def sac_settings(cfg: DictConfig) -> dict[str, Any]:
     """``cfg.sac`` as the plain arguments of ``make_sac_updater`` (``auto`` choices resolved)."""
-    settings = OmegaConf.to_container(cfg.sac, resolve=True)
+    sac = OmegaConf.to_container(cfg.sac, resolve=True)
+    settings = {k: v for k, v in sac.items() if k not in NOT_UPDATER_KEYS}
     settings.update(updater=resolved_updater(cfg), bf16=resolve_bf16(cfg.sac.bf16), device=cfg.device,
                     hidden=tuple(cfg.sac.hidden))
     return settings

@@ -45,7 +45,7 @@ class DrivingDomain:
     train_raters: int = 15
     test_raters: int = 15
     raters_seed: int = 0
-    failure_key: str = "crash"
+    failure_key: str = "crashed"
     discrete_actions: bool = True
     human_reward_is_task_reward: bool = False
     unsupported: Mapping[str, str] = field(default_factory=lambda: dict(UNSUPPORTED))
