@@ -32,7 +32,6 @@ from eps_torchrl.preferences.preference_model import PreferenceModel, RewardFitt
 from eps_torchrl.preferences.queries import QuerySelector, recent_segment_buffer, sample_pairs, segment_buffer
 from eps_torchrl.transforms.reshaped_reward import SURROGATE, ReshapedReward
 
-RAW_BATCH = 256  # the raw view's default batch (the normaliser and T^_A say how many they draw)
 
 
 class Labeler(Protocol):
@@ -135,7 +134,9 @@ class PreferenceLearner:
         self.dataset = dataset if dataset is not None else PreferenceDataset(
             sampler.segment_length, extra_keys=getattr(labeler, "extra_keys", ()))
         self.asked = len(self.dataset)  # pairs sent to the labeler (people may not have answered)
-        self.raw = TensorDictReplayBuffer(storage=buffer.storage, batch_size=RAW_BATCH)  # no transform
+        # The storage without the transform (r_A, not r~); no default batch size: every draw says
+        # how many, and a default that differed made TorchRL warn.
+        self.raw = TensorDictReplayBuffer(storage=buffer.storage)
         self.next_query = schedule.start_after
         self.last_accuracy = float("nan")
 
