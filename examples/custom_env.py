@@ -38,7 +38,7 @@ from eps_torchrl.preferences import (
 )
 from eps_torchrl.transforms import ReshapedReward
 
-G, DT, FRICTION, SPREAD = 10.0, 0.05, 0.3, 0.05  # she believes 30 % of the speed is lost each step
+G, DT, FRICTION, SPREAD = 10.0, 0.05, 0.3, 0.5  # she believes 30 % of the speed is lost each step
 
 
 def believed_log_prob(obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
