@@ -31,13 +31,13 @@ class ConfigError(ValueError):
 class LoggerConfig:
     backend: str = "wandb"  # wandb | csv | none
     mode: str = "offline"  # W&B only: offline | online | disabled
-    project: str = "eps_torchrl"
+    project: str = "eps_torchrl"  # the W&B project
 
 
 @dataclass
 class CollectConfig:
     num_envs: int = 8  # batched envs stepped together by the collector
-    frames_per_batch: int = 200
+    frames_per_batch: int = 200  # frames per collected batch (a multiple of collect.num_envs)
     init_random_frames: int = 2000  # uniform random actions, and no updates, before this
     # Probability that a training episode starts anywhere on the free floor (exploring
     # starts). The progress reward is potential-based, so it gives no lasting pull to the
@@ -47,16 +47,16 @@ class CollectConfig:
 
 @dataclass
 class SACConfig:
-    gamma: float = 0.99
-    tau: float = 0.005
-    lr: float = 3e-4
-    hidden: list[int] = field(default_factory=lambda: [256, 256])
-    alpha_init: float = 1.0
+    gamma: float = 0.99  # discount
+    tau: float = 0.005  # Polyak rate of the target critics
+    lr: float = 3e-4  # Adam learning rate of actor, critics and alpha
+    hidden: list[int] = field(default_factory=lambda: [256, 256])  # hidden widths of actor and critics
+    alpha_init: float = 1.0  # initial entropy temperature (learned)
     target_entropy: Any = "auto"  # "auto" = -|A| (discrete actions: target_entropy_weight * log n)
     target_entropy_weight: float = 0.3  # discrete actions only; TorchRL's 0.98 keeps the policy near uniform
-    batch_size: int = 256
-    buffer_size: int = 100_000
-    updates_per_frame: float = 1.0
+    batch_size: int = 256  # transitions per SAC update
+    buffer_size: int = 100_000  # replay buffer capacity (transitions)
+    updates_per_frame: float = 1.0  # SAC updates per collected frame
     compile: Any = None  # a torch.compile backend for the update: aot_eager | inductor
     # auto (stacked for continuous actions, torchrl for the driving domain's discrete ones, or
     # with compile) | torchrl (TorchRL's SACLoss) | stacked (the same losses as one batched step)
@@ -70,27 +70,27 @@ class SACConfig:
 class EvalConfig:
     episodes: int = 100  # deterministic episodes, run as one batched env
     every: int = 5000  # frames between evaluations (the learning curve)
-    seed: int = 12345
+    seed: int = 12345  # seed of the evaluation envs: every evaluation sees the same starts
 
 
 @dataclass
 class RecipeConfig:
-    method: str = "sac"
+    method: str = "sac"  # the method the run reports (each recipe's yaml sets it; picks the schema)
     domain: Any = MISSING  # a layout (configs/domain/*.yaml)
     # agent: the true dynamics; human: train in the domain's default human's believed world
     # (T_H as the dynamics: the human-expected policy); evaluation is always in the real world.
     world: str = "agent"
-    seed: int = 0
-    frames: int = 30_000
-    device: str = "cpu"
+    seed: int = 0  # seeds torch, numpy, random and the envs: a run is reproducible from it
+    frames: int = 30_000  # the budget: env steps collected (a multiple of collect.frames_per_batch)
+    device: str = "cpu"  # torch device of the networks and the navigation envs
     # torch intra-op threads; 0: one per core this process may use. Processes that share the
     # machine pass 1 each (the reproduction grid's tasks do), or they oversubscribe its cores.
     threads: int = 0
     # glibc: keep freed tensor memory in the heap (no page faults per update; eps_torchrl.utils.heap)
     keep_freed_memory: bool = True
-    run_dir: str = MISSING
+    run_dir: str = MISSING  # where the run writes eval.json, figures, checkpoints and logs
     resume: Any = None  # path to a checkpoint (e.g. RUN/checkpoints/last.pt)
-    checkpoint_every: int = 5000
+    checkpoint_every: int = 5000  # frames between checkpoints (checkpoints/last.pt, written atomically)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     collect: CollectConfig = field(default_factory=CollectConfig)
     sac: SACConfig = field(default_factory=SACConfig)
@@ -104,16 +104,16 @@ SELECTORS = ("uniform", "entropy", "disagreement")
 class PreferenceConfig:
     """Steps 2-4 of Algorithm 1 (``eps_torchrl.preferences.PreferenceLearner``)."""
 
-    segment_length: int = 10
-    queries: int = 1500
-    pairs_per_query: int = 150
-    candidates: int = 500
-    query_every: int = 2000
-    start_after: int = 2000
-    dynamics_steps: int = 20
-    reward_epochs: int = 20
-    reward_lr: float = 1e-3
-    normalizer_samples: int = 4096
+    segment_length: int = 10  # steps per segment of a query pair
+    queries: int = 1500  # pairs sent to the labeler in all (her budget)
+    pairs_per_query: int = 150  # pairs per query round
+    candidates: int = 500  # candidate pairs the selector chooses from each round
+    query_every: int = 2000  # frames between query rounds
+    start_after: int = 2000  # frames before the first round and the first T^_A fit
+    dynamics_steps: int = 20  # T^_A gradient steps per collected batch
+    reward_epochs: int = 20  # u^_H epochs over all answers after each round
+    reward_lr: float = 1e-3  # AdamW learning rate of the u^_H fit
+    normalizer_samples: int = 4096  # raw buffer transitions the normaliser is refitted on
     normalizer: str = "shift"  # shift (u's mean to r_A's, scale kept) | affine (spread too) | center (mean 0)
     normalizer_steps: str = "nonterminal"  # statistics over nonterminal transitions | all
     model: str = "expectation"  # expectation (EPS) | bradley_terry (DRLHP)
@@ -191,7 +191,7 @@ class WebConfig:
     token: Any = None  # the session token in the URL (default: a fresh random one)
     timeout_s: float = 600.0  # web: the longest wait for one round's answers
     db: Any = None  # the label database (default: <run_dir>/labels.sqlite)
-    answers_per_pair: int = 1
+    answers_per_pair: int = 1  # people asked about each pair
 
 
 @dataclass
@@ -200,12 +200,12 @@ class HumanConfig:
 
     # default (the domain's biased human) | unbiased (T_H = T_A) | web | web_async (people)
     kind: str = "default"
-    beta: float = 1.0
-    mistake_rate: float = 0.0
-    equal_margin: float = 0.0
-    skip_threshold: Any = None
-    myopic_discount: float = 1.0
-    deterministic: bool = False
+    beta: float = 1.0  # her rationality: P(first) = sigmoid(beta (S1 - S2))
+    mistake_rate: float = 0.0  # probability of flipping a strict answer
+    equal_margin: float = 0.0  # |S1 - S2| below this: "equally good" (0.5)
+    skip_threshold: Any = None  # max(S1, S2) below this: she skips the pair
+    myopic_discount: float = 1.0  # weight gamma^(k-1-t) of a segment's steps: < 1 remembers the end best
+    deterministic: bool = False  # answer by the more likely choice instead of sampling
     # default only: her belief T_H as a mapping ({terrain: ..., pit_fear: ...}) or a yaml file holding
     # one; null: the domain's shipped configs/belief/<domain>.yaml (a layout of your own needs this)
     belief: Any = None
