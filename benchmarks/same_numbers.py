@@ -2,7 +2,7 @@
 compares their eval.json key by key (time, memory and the paths of compared runs left out).
 
     git worktree add ../before <commit>
-    python benchmarks/same_numbers.py ../before . --out benchmarks/results/composition_redesign/same_numbers.json
+    python benchmarks/same_numbers.py ../before . --out benchmarks/results/same_numbers.json
 
 A refactoring must leave every row identical; a change that is meant to alter results shows
 where it does. Each checkout runs with its own package first on ``PYTHONPATH``.
@@ -19,7 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
-BASE = ["logger=none", "frames=4000", "eval.every=2000", "checkpoint_every=2000", "eval.episodes=20", "threads=1"]
+BASE = ["logger=none", "frames=4000", "eval.every=2000", "checkpoint_every=2000", "eval.episodes=20",
+        "threads=1"]
 PREFS = ["preferences.start_after=1000", "preferences.query_every=1000", "preferences.queries=300",
          "preferences.pairs_per_query=100", "preferences.candidates=300"]
 HIGHWAY = ["domain=highway", "frames=300", "collect.frames_per_batch=100", "collect.num_envs=2",
@@ -41,9 +42,11 @@ def runs(out: Path) -> list[tuple[str, list[str], list[str]]]:
                            f"run_dir={o}/eps_oracle_d2"], ["eps_oracle_d2"]),
         ("drlhp_d1", ["drlhp.py", *BASE, *PREFS, "domain=d1", f"run_dir={o}/drlhp_d1"], ["drlhp_d1"]),
         ("eps_unbiased_d1", ["eps_sac.py", *BASE, *PREFS, "domain=d1", "human=unbiased",
-                             f"compare.sac_run={o}/sac_d1", f"run_dir={o}/eps_unbiased_d1"], ["eps_unbiased_d1"]),
+                             f"compare.sac_run={o}/sac_d1", f"run_dir={o}/eps_unbiased_d1"],
+         ["eps_unbiased_d1"]),
         ("policy_shaping_d1", ["policy_shaping.py", "logger=none", "threads=1", "eval.episodes=20", "domain=d1",
-                               f"sac_run={o}/sac_d1", f"drlhp_run={o}/drlhp_d1", f"run_dir={o}/ps_d1"], ["ps_d1"]),
+                               f"sac_run={o}/sac_d1", f"drlhp_run={o}/drlhp_d1", f"run_dir={o}/ps_d1"],
+         ["ps_d1"]),
         ("stacked_d4", ["stacked.py", "eps_sac", "--member", f"lam=0.5 run_dir={o}/st_a", "--member",
                         f"lam=2 seed=1 run_dir={o}/st_b", "--", *BASE, *PREFS, "domain=d4"], ["st_a", "st_b"]),
         ("eps_highway", ["eps_sac.py", *HIGHWAY, *HIGHWAY_PREFS, f"run_dir={o}/eps_highway"], ["eps_highway"]),
@@ -58,8 +61,8 @@ def train_all(checkout: Path, out: Path) -> dict[str, float]:
     seconds = {}
     for name, (script, *args), _ in runs(out):
         start = time.perf_counter()
-        done = subprocess.run([sys.executable, str(checkout / "recipes" / script), *args], cwd=checkout, env=env,
-                              capture_output=True, text=True)
+        done = subprocess.run([sys.executable, str(checkout / "recipes" / script), *args], cwd=checkout,
+                              env=env, capture_output=True, text=True)
         if done.returncode:
             raise SystemExit(f"{checkout}: {name} failed:\n{done.stderr[-2000:]}")
         seconds[name] = round(time.perf_counter() - start, 1)
@@ -87,7 +90,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/same_numbers.json"))
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="same_numbers_"))
-    seconds = {side: train_all(root, work / side) for side, root in (("before", args.before), ("after", args.after))}
+    sides = (("before", args.before), ("after", args.after))
+    seconds = {side: train_all(root, work / side) for side, root in sides}
     rows = compare(work / "before", work / "after")
     for r in rows:
         print(f"{r['run']}: {r['keys']} keys, " + ("identical" if not r["differ"] else f"differ {r['differ']}"))

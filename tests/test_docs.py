@@ -17,7 +17,8 @@ from eps_torchrl.training import config_docs
 def test_the_site_builds_strictly(tmp_path: Path) -> None:
     """``mkdocs build --strict``: a broken link, a missing page or an API reference that does not
     resolve fails the build."""
-    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path / "site")],
+    site = str(tmp_path / "site")
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", site],
                           cwd=REPO, capture_output=True, text=True, timeout=240,
                           env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
     assert done.returncode == 0, done.stderr[-3000:]
@@ -27,13 +28,15 @@ def test_the_site_builds_strictly(tmp_path: Path) -> None:
 
 def test_the_configuration_page_is_the_schema() -> None:
     page = (REPO / "docs" / "configuration.md").read_text()
-    assert page == config_docs.markdown(), "regenerate: python -m eps_torchrl.training.config_docs > docs/configuration.md"
+    hint = "regenerate: python -m eps_torchrl.training.config_docs > docs/configuration.md"
+    assert page == config_docs.markdown(), hint
     listed = set(re.findall(r"^\| `([\w.]+)` \|", page, re.M))
     assert listed == config_docs.all_keys() and {"lam", "preferences.bound", "human.web.port"} <= listed
 
 
 def committed_text_files() -> dict[str, str]:
-    names = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()
+    listing = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True, check=True)
+    names = listing.stdout.split()
     out = {}
     for name in names:
         data = (REPO / name).read_bytes() if (REPO / name).is_file() else b""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 import time
@@ -483,3 +484,38 @@ def test_profile_summary_gives_main_thread_shares_of_a_py_spy_profile(tmp_path: 
     (tmp_path / "bad.txt").write_text("not a profile\n")
     bad = subprocess.run([*script[:2], str(tmp_path / "bad.txt")], capture_output=True, text=True)
     assert bad.returncode == 2 and "bad.txt holds no py-spy raw lines" in bad.stderr
+
+
+def test_nothing_in_the_package_resolves_a_path_above_itself() -> None:
+    """An installed package has no repository around it: recipes and configs are found as package
+    resources (``eps_torchrl.recipes``, ``eps_torchrl.configs``), never as ``parents[k]`` of a file."""
+    found = [f"{p.relative_to(REPO)}:{i + 1}" for p in sorted((REPO / "eps_torchrl").rglob("*.py"))
+             for i, line in enumerate(p.read_text().splitlines())
+             if re.search(r"parents\[\d\]|__file__\).*\.parent\.parent|\"\.\./", line)]
+    assert not found, found
+
+
+@pytest.mark.slow
+def test_an_installed_package_runs_the_grid_from_another_folder(tmp_path: Path) -> None:
+    """``pip install .`` (not editable) into a fresh venv, then ``eps-reproduce`` from a folder
+    outside the repository trains a tiny grid and writes its table."""
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    purelib = "import sysconfig; print(sysconfig.get_paths()['purelib'])"
+    own = subprocess.check_output([str(python), "-c", purelib], text=True).strip()
+    borrowed = next(p for p in sys.path if p.endswith("site-packages"))  # torch and the rest, no download
+    Path(own, "borrowed.pth").write_text(borrowed + "\n")
+    subprocess.run([str(python), "-m", "pip", "install", "-q", "--no-deps", str(REPO)],
+                   check=True, capture_output=True)
+    where = subprocess.check_output([str(python), "-c", "import eps_torchrl; print(eps_torchrl.__file__)"],
+                                    text=True, cwd=tmp_path).strip()
+    assert where.startswith(own), where  # the installed copy, not the repository
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    grid = [str(venv / "bin" / "eps-reproduce"), "--methods", "sac", "--domains", "d1", "--seeds", "0",
+            "--frames", "400", "--local", "--out", "grid"]
+    done = subprocess.run(grid, cwd=elsewhere, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert (elsewhere / "grid" / "table.md").is_file()
+    assert json.loads((elsewhere / "grid" / "runs" / "sac_d1_seed0" / "eval.json").read_text())["frames"] == 400

@@ -33,7 +33,6 @@ from eps_torchrl.preferences.queries import QuerySelector, recent_segment_buffer
 from eps_torchrl.transforms.reshaped_reward import SURROGATE, ReshapedReward
 
 
-
 class Labeler(Protocol):
     """Who answers queries: a synthetic human, a rater panel, or people on the web.
 

@@ -13,12 +13,16 @@ import subprocess
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from eps_torchrl.utils.cpu import check_bf16_mode
 
-REPO = Path(__file__).resolve().parents[2]
+
+def recipe_dir() -> Path:
+    """The recipes' folder: ``recipes/`` in the repository, ``eps_torchrl/recipes`` when installed."""
+    return Path(str(resources.files("eps_torchrl.recipes")))
 METHODS = ("sac", "expected", "drlhp", "eps", "eps_oracle", "eps_unbiased", "policy_shaping")
 LAMS = (0.0, 0.5, 1.0, 2.0, 3.0)
 
@@ -95,7 +99,7 @@ RECIPES = {"sac": "sac", "expected": "sac", "drlhp": "drlhp", "eps": "eps_sac", 
 
 def command(run: Run, run_dir: Path, logger: str = "csv") -> list[str]:
     """The recipe call of ``run`` (with ``resume=`` when a checkpoint of it exists)."""
-    cmd = [sys.executable, str(REPO / "recipes" / f"{RECIPES[run.method]}.py"), *run.overrides,
+    cmd = [sys.executable, str(recipe_dir() / f"{RECIPES[run.method]}.py"), *run.overrides,
            f"run_dir={run_dir}", f"logger={logger}"]
     last = run_dir / "checkpoints" / "last.pt"
     if last.is_file() and run.method != "policy_shaping":
@@ -179,7 +183,7 @@ def execute_task(task: Task, root: Path, logger: str = "csv", bf16: str = "off")
     if len(pending) == 1:
         execute(pending[0], root, logger)
     elif pending:
-        cmd = [sys.executable, str(REPO / "recipes" / "stacked.py"), RECIPES[pending[0].method],
+        cmd = [sys.executable, str(recipe_dir() / "stacked.py"), RECIPES[pending[0].method],
                "--checkpoint", str(group_checkpoint)]
         for r in pending:
             if any(" " in o for o in r.overrides):
@@ -196,7 +200,7 @@ def _results(task: Task, root: Path) -> dict[str, dict[str, Any]]:
 
 def _call(cmd: list[str], log_path: Path, name: str) -> None:
     with log_path.open("a") as log:
-        proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+        proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT)  # run dirs are absolute
     if proc.returncode != 0:
         raise RuntimeError(f"{name} failed (exit {proc.returncode}); see {log_path}")
 
