@@ -3,86 +3,34 @@
 ``u^_H`` of a transition is computed once, when it enters the buffer (TorchRL calls a
 transform's ``inv`` on ``extend``), and kept in the storage under ``"surrogate_u"``; after
 ``u^_H`` is refit, :meth:`ReshapedReward.refresh` recomputes it for every stored transition.
-So it is never stale, and a sample costs no network call: before, ``u^_H`` ran on every
-sampled batch, 9 % of a learned-EPS group's time, and the oracle's 16-draw Monte-Carlo value
-gave each replay sample of one transition another draw (a std of 34-37 in ``r~`` at lambda 3
-where a step may end in the pit or goal; ``benchmarks/results/oracle_misses_d1``). The
-normaliser and the bound below are applied at every sample, so a refit of their statistics
-takes effect at once. Hand-written: no TorchRL transform keeps a per-entry value in a
-buffer's storage and refreshes it when the function behind it changes.
+So it is never stale and a sample costs no network call, and a Monte-Carlo oracle ``u_H`` gives
+every sample of one transition the same value. The normaliser and the bound are applied at
+every sample, so a refit of their statistics takes effect at once. Hand-written: no TorchRL
+transform keeps a per-entry value in a buffer's storage and refreshes it when the function
+behind it changes.
 
-Preferences between equal-length segments fix ``u^_H`` only up to an added constant per
-step. Its scale, however, is fixed by the preference model: the logit is in the units of her
-score ``beta * S_H`` (``R_H`` plus log-likelihoods, where the expectation model's ``log T^_A``
-term is in nats). Three normalisations, chosen with ``spread``:
+Preferences between equal-length segments fix ``u^_H`` only up to a constant per step, so it
+is normalised against the task reward over the buffer (``spread``):
 
-- ``"shift"`` (default): ``u_norm = u - mean_B(u) + mean_B(r_A)`` over the replay buffer's
-  state-actions. The learned scale is kept: preferences saturate on rare, decisive events
-  (entering the goal or the pit), so ``u^_H`` learns those only as "large enough" and its
-  spread over the buffer is far smaller than ``r_A``'s; matching spreads would inflate the
-  whole of ``u^_H``, its errors included (2.9x in a D1 run, where the agent then parked at a
-  wall whose ``u^_H`` was too high). The exact oracle ``u_H`` is in reward units already.
-- ``"affine"``: ``u_norm = (u - mean_B(u)) / std_B(u) * std_B(r_A) + mean_B(r_A)``, for a
-  surrogate whose scale means nothing (any affine change of ``u`` leaves ``u_norm`` as is).
-- ``"center"``: ``u_norm = u - mean_B(u)`` (the method page's zero mean, the learned scale kept).
-  Where the agent makes progress on average, ``mean_B(r_A) > 0`` and ``"shift"`` makes a
-  standing step's ``r~`` positive wherever ``u^_H`` is above its mean: measured on D3 (seed
-  0, lambda 1), a learned-EPS agent parked at a wall above the goal earning
-  ``r~ = -1 + 2.08`` a step, whose bootstrapped value ``1.08 / (1 - gamma) = 108`` beats the
-  goal's +100; with ``"center"`` the same run reaches the goal. But it lost D3 seed 1, which
-  ``"shift"`` wins (the agent stood beside the goal where ``u_norm`` was +10), and it does not
-  stop a loop whose learned rewards are off asymmetrically (D1 seed 2: an up step's
-  ``u_norm`` +8.4 where the oracle's is +3.2, the down step's -5.0 against -6.2). For an
-  unbiased human it gives ``r~ ~ (1 + lambda) r_A - lambda mean_B(r_A)``, a per-step cost
-  that favours short episodes.
+- ``"shift"`` (default): ``u_norm = u - mean_B(u) + mean_B(r_A)``; the learned scale is kept
+  (it is in the units of her score, which the preference model fixes).
+- ``"affine"``: also matches ``r_A``'s spread, for a surrogate whose scale means nothing.
+- ``"center"``: ``u_norm = u - mean_B(u)``.
 
-Which steps the statistics are taken over (``steps``):
+The statistics are taken over the steps that do not end an episode by default (``steps``):
+labels saturate on the decisive events that end episodes (the goal, the pit, a crash), so
+``u^_H`` learns them only as "large / small enough", and counting them would shift every other
+step's ``u_norm`` by their share of the buffer.
 
-- ``"nonterminal"`` (default): transitions that do not end the episode. Labels saturate on
-  the decisive events, which in these domains end it (entering the goal or the pit, a
-  crash), so ``u^_H`` learns the goal's +100 only as "large enough" (at most +3.8 on a D3
-  run's buffer, where the oracle reaches +103). Over all steps, ``mean_B(u^_H)`` then lacks
-  the goal's share of the buffer, and ``u_norm`` pays every other step that share (about
-  ``p_goal * 100``): the more often the agent arrives, the more standing still pays, and
-  learned EPS flipped between the goal and parking at a wall. With the parked D3 / D4 runs'
-  own ``u^_H`` (``benchmarks/parked_reward.py``), a parked step's ``r~`` is +1.32 / +1.19 over
-  all steps and -0.32 / -0.63 over non-terminal ones.
-- ``"all"``: every sampled transition (the normalisation before; DRLHP keeps it).
+The bound (``bound="task_reward"``) caps ``u_norm`` at ``r_A``: ``u_H = R_H - KL <= R_H``, and
+where her reward is the task's (``R_H = r_A``, only her belief biased) the exact ``u_H`` never
+exceeds ``r_A``, so a learned ``u^_H`` that is too high somewhere cannot pay a loop or a wall
+more than ``r_A`` does. By default it caps only the steps that go on (``bound_steps``), for the
+same saturation reason. The recipes turn it on for learned EPS labelled by a synthetic human of
+a domain whose humans share the task's reward.
 
-An upper bound (``bound``):
-
-- ``"none"`` (default): ``u_norm`` as the normaliser gives it.
-- ``"task_reward"``: ``u_norm <- min(u_norm, r_A)`` per transition. By definition
-  ``u_H = R_H - KL(T_A || T_H) <= R_H``, and in the synthetic domains ``R_H = r_A`` (the
-  appendix's footnote 1: only the belief is biased), so the exact ``u_H`` never exceeds
-  ``r_A`` and ``r~ <= (1 + lambda) r_A``. A learned ``u^_H`` that is too high somewhere
-  (beside the goal, where saturated labels say little) can pay a standing step or a loop
-  ``lambda * u_norm > 1`` and beat the goal; under the bound a step's ``r~`` is at most
-  ``(1 + lambda)`` times its ``r_A``, so a loop or a wall earns no more than it does under
-  ``r_A``. Only where she shares the task's reward: not for DRLHP (no ``r_A``) nor the
-  driving raters (their ``R_H`` is their own rating). ``r_A`` is the realised one, so where
-  the progress reward is noisy the bound is a little pessimistic.
-
-Which steps the bound caps (``bound_steps``), for the reason the normaliser skips terminal steps:
-
-- ``"nonterminal"`` (default): only transitions that do not end the episode. At the goal and
-  the pit the labels saturate, so ``u^_H`` is learned there only as "large / small enough"
-  (about +5 / -6 on D1 buffers, where ``r_A`` is +100 / -100). Capping those steps binds on one
-  side only: at the pit ``min(-6, -100) = -100``, at the goal ``min(+5, +100) = +5``. The
-  pit then costs ``(1 + lambda) 100`` while the goal pays ``100 + 5``. On D1, whose goal lies
-  beside the pit, learned EPS at lambda 1 with every step capped parked on the bottom row at
-  two seeds of three, with no goal arrival in its buffer and a critic 81-109 lower for moving
-  up at the top of the east column than at its foot; capping only the steps that go on, all
-  three seeds arrive.
-- ``"all"``: every transition (the bound as first built).
-
-The recipes' ``preferences.bound=auto`` (their default) turns the bound on for learned EPS
-labelled by a synthetic human of a navigation domain, where ``R_H = r_A`` is known.
-
-The statistics are refitted with ``u^_H``, so a constant shift of a refit never changes
-``r~``. With ``"shift"`` or ``"affine"`` an unbiased human (``u^_H ~ r_A``) gives
-``r~ ~ (1 + lambda) r_A``, and on average over the buffer the constant pays no more for ending
-episodes early or late than ``r_A`` does; state by state it can (the D3 case above).
+The measurements behind each default are in the repository's
+``docs/notes/2026-12-24-reshaped-reward-record.md``.
 """
 
 from __future__ import annotations
