@@ -20,6 +20,7 @@ import json
 import multiprocessing as mp
 import time
 from collections import Counter
+from importlib import resources
 from pathlib import Path
 
 import torch
@@ -28,7 +29,7 @@ from sac_update import BATCH
 from stacked_sac_cost import ms_per_call, stacked_batches, stacked_updater
 
 from eps_torchrl.envs import make_navigation
-from eps_torchrl.reproduction.grid import METHODS, RECIPES, REPO, plan, tasks
+from eps_torchrl.reproduction.grid import METHODS, RECIPES, plan, tasks
 from eps_torchrl.training.config import CollectConfig, SACConfig
 from eps_torchrl.utils import keep_freed_memory
 from eps_torchrl.utils.cpu import cpu_record, resolve_bf16
@@ -38,7 +39,7 @@ TRAINED = ("sac", "expected", "drlhp", "eps", "eps_oracle", "eps_unbiased")  # p
 
 def default_frames() -> int:
     """The trained recipes' default budget, read from their configs (one budget for all)."""
-    budgets = {name: OmegaConf.load(REPO / "configs" / f"{name}.yaml").frames
+    budgets = {name: OmegaConf.load(Path(str(resources.files("eps_torchrl.configs"))) / f"{name}.yaml").frames
                for name in sorted({RECIPES[m] for m in TRAINED})}
     if len(set(budgets.values())) != 1:
         raise ValueError(f"the trained recipes' budgets differ ({budgets}); this floor assumes one")

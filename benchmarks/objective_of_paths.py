@@ -14,39 +14,54 @@ in its replay buffer (every transition it trained on).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
-from eps_torchrl.training.preference_setup import PreferenceParts, build_preference_parts
 from omegaconf import OmegaConf
 
 from eps_torchrl.evaluation.rollouts import load_trajectories
 from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
-from eps_torchrl.training.config import validate
+from eps_torchrl.training.config import register_schema
+from eps_torchrl.training.trained import preference_state
 from eps_torchrl.transforms import ReshapedReward
 
+REPO = Path(__file__).resolve().parents[1]
 
-def run_objective(run: Path) -> tuple[PreferenceParts, float, dict[str, Any], dict[str, int]]:
-    """RUN's preference parts as its recipe builds them, with its final ``u^_H`` and normaliser
-    loaded (so ``parts.shaping`` is the ``r~`` its replay buffer computed), SAC's gamma, its config
-    and the goal arrivals and pit falls among its buffer's transitions."""
+
+def eps_recipe():
+    """``recipes/eps_sac.py`` as a module (recipes are scripts, not package modules)."""
+    spec = importlib.util.spec_from_file_location("recipe_eps_sac", REPO / "recipes" / "eps_sac.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def run_objective(run: Path) -> tuple[ReshapedReward, float, dict[str, Any], dict[str, int]]:
+    """RUN's reshaped reward as its recipe builds it, with its final ``u^_H`` and normaliser loaded
+    (the ``r~`` its replay buffer computed), SAC's gamma, its config and the goal arrivals and pit
+    falls among its buffer's transitions."""
     state = load_checkpoint(run / "checkpoints" / "last.pt")
     cfg = OmegaConf.create(state["config"])
     if cfg.method != "eps" or cfg.domain.name not in ("d1", "d2", "d3", "d4"):
         raise ValueError(f"{run} is a {cfg.method} run on {cfg.domain.name}; allowed: an EPS run on d1-d4")
-    parts = build_preference_parts(cfg, validate(cfg), task_weight=1.0)
-    hook = state["hooks"]["0"]
-    if parts.reward is not None:
-        parts.reward.load_state_dict(hook["reward"])
-    parts.shaping.normalizer.load_state_dict(hook["normalizer"])
+    register_schema()
+    fresh = {"run_dir": tempfile.mkdtemp(), "logger": {"backend": "none"}, "resume": None}
+    rebuilt = OmegaConf.merge(cfg, fresh)
+    built = eps_recipe().build(rebuilt)
+    learner, saved = built.run.preferences, preference_state(state)
+    if learner.model is not None:
+        learner.model.load_state_dict(saved)
+    learner.shaping.normalizer.load_state_dict(saved["normalizer"])
     storage = restore_replay_buffer(state).storage
     data = storage[: storage.shape[0]].reshape(-1)
     events = {"buffer_transitions": int(data.shape[0]),
               "buffer_goal_arrivals": int(data["next", "success"].sum()),
               "buffer_pit_falls": int(data["next", "pit"].sum())}
-    return parts, float(cfg.sac.gamma), OmegaConf.to_container(cfg), events
+    return learner.shaping, float(cfg.sac.gamma), OmegaConf.to_container(cfg), events
 
 
 @torch.no_grad()
@@ -71,8 +86,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     torch.manual_seed(0)
-    parts, gamma, cfg, events = run_objective(args.run)
-    shaping = parts.shaping
+    shaping, gamma, cfg, events = run_objective(args.run)
     print(f"{args.run.name}: lambda {cfg['lam']:g}, oracle {cfg['oracle']}, bound {shaping.bound}, "
           f"gamma {gamma}; its buffer: {events['buffer_goal_arrivals']} goal arrivals, "
           f"{events['buffer_pit_falls']} pit falls in {events['buffer_transitions']} transitions")

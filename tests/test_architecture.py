@@ -106,3 +106,30 @@ def test_the_adapter_says_what_moved_when_torchrl_renames_its_internals() -> Non
 
     with pytest.raises(CollectorStateError, match=r"Collector lacks \['_carrier', '_traj_pool'\]"):
         collector_state(Renamed())
+
+
+def test_every_module_imports_first_without_a_cycle() -> None:
+    """Each module of the package imported first, in a fresh state of the package: a circular
+    import shows up only for some orders, so every module gets its turn."""
+    import subprocess
+    import sys
+
+    script = """
+import importlib, pkgutil, sys
+import eps_torchrl
+names = [m.name for m in pkgutil.walk_packages(eps_torchrl.__path__, "eps_torchrl.")
+         if not m.name.endswith("__main__") and ".labelling.static" not in m.name]
+failed = []
+for name in names:
+    for loaded in [k for k in sys.modules if k == "eps_torchrl" or k.startswith("eps_torchrl.")]:
+        del sys.modules[loaded]
+    try:
+        importlib.import_module(name)
+    except Exception as err:  # a cycle is an ImportError; anything else is as bad
+        failed.append(f"{name}: {type(err).__name__}: {err}")
+print(len(names)); print("\\n".join(failed))
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=240, cwd=REPO)
+    assert done.returncode == 0, done.stderr[-2000:]
+    count, *failed = done.stdout.strip().splitlines()
+    assert int(count) > 40 and not failed, failed

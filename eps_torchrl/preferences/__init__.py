@@ -5,6 +5,7 @@ from eps_torchrl.preferences.dataset import (
     PreferenceDataset,
     stack_pairs,
 )
+from eps_torchrl.preferences.fitting import bradley_terry_pair_logits, expectation_pair_logits
 from eps_torchrl.preferences.learner import Labeler, PreferenceLearner, QuerySchedule, SegmentSampler
 from eps_torchrl.preferences.preference_model import (
     BradleyTerryModel,
@@ -24,7 +25,6 @@ from eps_torchrl.preferences.queries import (
     sample_pairs,
     segment_buffer,
 )
-from eps_torchrl.training.fit import bradley_terry_pair_logits, expectation_pair_logits
 
 __all__ = [
     "BradleyTerryModel", "DisagreementSelector", "EntropySelector", "ExpectationModel", "Labeler",

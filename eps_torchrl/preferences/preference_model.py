@@ -15,7 +15,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from eps_torchrl.modules.learners import GaussianDynamics, SurrogateReward
-from eps_torchrl.training.fit import (
+from eps_torchrl.preferences.fitting import (
     bradley_terry_pair_logits,
     expectation_pair_logits,
     fit_dynamics,
