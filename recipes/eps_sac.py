@@ -141,13 +141,7 @@ def train(run: Run) -> None:
 
 def train_eps(cfg: DictConfig) -> dict[str, Any]:
     """Builds, resumes if asked, trains and writes the run's outputs; returns eval.json's content."""
-    built = build(cfg)
-    try:
-        built.resume_if_asked()
-        train(built.run)
-    finally:
-        built.close()
-    return built.finish()
+    return build(cfg).train_and_finish(train)
 
 
 @hydra.main(config_path="../configs", config_name="eps_sac", version_base="1.3")

@@ -89,10 +89,7 @@ def train(run: Run) -> None:
 
 def train_sac(cfg: DictConfig) -> dict[str, Any]:
     """Builds, resumes if asked, trains and writes the run's outputs; returns eval.json's content."""
-    built = build(cfg)
-    built.resume_if_asked()
-    train(built.run)
-    return built.finish()
+    return build(cfg).train_and_finish(train)
 
 
 @hydra.main(config_path="../configs", config_name="sac", version_base="1.3")

@@ -74,6 +74,11 @@ class _RewardModel:
         """The pairs with whatever the logits read that a fit holds fixed, computed once."""
         return pairs
 
+    def logits(self, pairs: TensorDictBase) -> torch.Tensor:
+        """Per-member logits ``[N, E]``; raises :class:`PreferenceModelError` before any fit."""
+        self._check_fitted()
+        return self.pair_logits(pairs)
+
     def _check_fitted(self) -> None:
         if not self.fitted:
             raise PreferenceModelError(f"{type(self).__name__} has no answers fitted yet; allowed: ask it "
@@ -89,10 +94,6 @@ class _RewardModel:
 
 class BradleyTerryModel(_RewardModel):
     """DRLHP: ``P[sigma1 > sigma2] = sigmoid(sum_t r^(1) - sum_t r^(2))`` (Christiano et al. 2017)."""
-
-    def logits(self, pairs: TensorDictBase) -> torch.Tensor:
-        self._check_fitted()
-        return self.pair_logits(pairs)
 
     def pair_logits(self, pairs: TensorDictBase) -> torch.Tensor:
         """The logits whether or not answers are fitted (the fit's own loss uses them)."""
@@ -120,10 +121,6 @@ class ExpectationModel(_RewardModel):
     @property
     def transitions_per_observe(self) -> int:
         return self.dynamics_steps * self.batch_size
-
-    def logits(self, pairs: TensorDictBase) -> torch.Tensor:
-        self._check_fitted()
-        return self.pair_logits(pairs)
 
     def pair_logits(self, pairs: TensorDictBase) -> torch.Tensor:
         """The logits whether or not answers are fitted (the fit's own loss uses them)."""

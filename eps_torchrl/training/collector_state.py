@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import torch
 from torchrl.collectors import Collector
 
 PRIVATE_ATTRIBUTES = ("_carrier", "_traj_pool")
@@ -50,7 +49,3 @@ def restore_collector_state(collector: Collector, state: dict[str, Any]) -> None
     collector._traj_pool.load_state_dict(state["traj_pool"])
     collector.env.set_rng_state(state["env_rng"])
 
-
-def process_rng_state() -> torch.Tensor:
-    """Torch's global generator (the policy's exploration noise draws from it)."""
-    return torch.get_rng_state()

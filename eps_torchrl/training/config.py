@@ -14,7 +14,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from eps_torchrl.envs.domain import Domain, load_domain
+from eps_torchrl.envs.domain import WORLDS, Domain, load_domain
 from eps_torchrl.envs.layout import LayoutError
 from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
@@ -178,7 +178,6 @@ def resolved_updater(cfg: DictConfig, domain: Domain | None = None) -> str:
     return "torchrl" if domain.discrete_actions or cfg.sac.compile else "stacked"
 
 
-WORLDS = ("agent", "human")
 HUMAN_KINDS = ("default", "unbiased", "web", "web_async")
 
 

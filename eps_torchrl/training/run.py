@@ -67,6 +67,16 @@ class BuiltRun:
         if self.setup.checkpoint is not None:
             self.run.resume(self.setup.checkpoint, must_match=self.must_match)
 
+    def train_and_finish(self, train: Callable[[Run], None]) -> dict[str, Any]:
+        """Resumes if asked, runs the recipe's loop ``train`` over ``run``, closes what the run
+        started (even if the loop fails), writes the outputs; returns eval.json's content."""
+        try:
+            self.resume_if_asked()
+            train(self.run)
+        finally:
+            self.close()
+        return self.finish()
+
 
 def seed_everything(seed: int) -> None:
     """Seeds torch, numpy and random (the envs have their own generators)."""
