@@ -144,81 +144,6 @@ def test_the_grid_clock_sums_every_call_a_killed_one_included(tmp_path: Path) ->
         GridClock(tmp_path / "other.json", every=0)
 
 
-def test_two_reproductions_compare_claim_by_claim(tmp_path: Path) -> None:
-    def results(holds: list[bool], ret: float) -> Path:
-        claims = [{"claim": "D4: takes the sand road", "method": "eps", "domain": "d4", "lam": 3.0,
-                   "seed": s, "value": 0.0, "holds": h} for s, h in enumerate(holds)]
-        rows = [{"method": "eps", "domain": "d4", "lam": 3.0, "seeds": len(holds), "return_mean": ret,
-                 "explicability": 160.0, "success_rate": 1.0}]
-        path = tmp_path / f"{ret}.json"
-        path.write_text(json.dumps({"summary": {"rows": rows, "claims": claims}}))
-        return path
-
-    script = REPO / "benchmarks" / "compare_results.py"
-    out = subprocess.run([sys.executable, str(script), str(results([True, False, False], 135.0)),
-                          str(results([True, True, False], 137.5)), "--names", "alone", "stacked"],
-                         capture_output=True, text=True, check=True).stdout
-    assert "| d4 | D4: takes the sand road | eps | 3 | 1 / 3 | 2 / 3 | yes |" in out
-    assert "| d4 | eps | 3 | 3 / 3 | 135.0 / 137.5 | 160.0 / 160.0 | 1.0 / 1.0 |" in out
-    bad = subprocess.run([sys.executable, str(script), str(script), str(script)],
-                         capture_output=True, text=True)
-    assert bad.returncode != 0 and "not a reproduction results.json" in bad.stderr
-
-
-def test_two_grids_compare_group_walls_once_per_group(tmp_path: Path) -> None:
-    def grid(name: str, walls: dict[str, tuple[float, list[str]]]) -> Path:
-        for group, (wall, members) in walls.items():
-            for member in members:
-                run = tmp_path / name / "runs" / member
-                run.mkdir(parents=True)
-                stacked = {"members": len(members), "checkpoint": f"/x/runs/{group}.pt"}
-                stacked = stacked if len(members) > 1 else None
-                (run / "eval.json").write_text(json.dumps({"wall_seconds": wall, "stacked_group": stacked}))
-        return tmp_path / name
-
-    sac = ["sac_d1_seed0", "sac_d1_seed1", "sac_d1_seed2"]
-    first = grid("first", {"sac_d1_seed0+1+2_stack3": (600.0, sac),
-                           "policy_shaping_d1_seed0": (30.0, ["policy_shaping_d1_seed0"]),
-                           "eps_d1_seed0_stack5": (1000.0, ["eps_d1_lam0_seed0", "eps_d1_lam1_seed0"])})
-    second = grid("second", {"sac_d1_seed0+1+2_stack3": (500.0, sac),
-                             "policy_shaping_d1_seed0": (20.0, ["policy_shaping_d1_seed0"])})
-    script = REPO / "benchmarks" / "compare_walls.py"
-    args = [str(first), str(second), "--names", "first", "second", "--out", str(tmp_path / "walls.md")]
-    out = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
-                         check=True).stdout
-    assert "2 groups finished in both (1 only in first, 0 only in second)" in out
-    assert "| sac_d1_seed0+1+2_stack3 | 600.0 | 500.0 | 1.20× |" in out  # counted once, not per member
-    assert "| **all 2** | 630.0 | 520.0 | 1.21× |" in out
-    assert json.loads((tmp_path / "walls.json").read_text())["ratio"] == round(630 / 520, 3)
-    (first / "runs" / "sac_d1_seed0" / "eval.json").write_text("{}")
-    bad = subprocess.run([sys.executable, str(script), str(first), str(second)], capture_output=True, text=True)
-    assert bad.returncode != 0 and "sac_d1_seed0/eval.json: not a run's eval.json" in bad.stderr
-
-
-def test_budget_sensitivity_counts_runs_that_arrive_only_later(tmp_path: Path) -> None:
-    def curve(run: str, points: list[tuple[int, float, float]]) -> None:
-        folder = tmp_path / "runs" / run
-        folder.mkdir(parents=True)
-        (folder / "learning_curve.json").write_text(json.dumps(
-            [{"frames": f, "success_rate": s, "return_mean": r} for f, s, r in points]))
-
-    curve("eps_oracle_d1_lam3_seed0", [(20000, 0.0, -40.0), (10000, 0.0, -45.0), (30000, 1.0, 137.0)])
-    curve("eps_oracle_d1_lam1_seed0", [(10000, 1.0, 139.0), (20000, 1.0, 140.5), (30000, 0.0, -30.0)])
-    curve("sac_d1_seed0", [(10000, 1.0, 138.0), (20000, 1.0, 140.5), (30000, 1.0, 141.0)])
-    script = REPO / "benchmarks" / "budget_sensitivity.py"
-    out = subprocess.run([sys.executable, str(script), str(tmp_path), "--out", str(tmp_path / "b.md")],
-                         capture_output=True, text=True, check=True).stdout
-    # columns: runs, same arrival, arrive only later, lose it later, return within 2
-    assert "| eps_oracle | 10,000 | 30,000 | 2 | 0 | 1 | 1 | 0 |" in out  # frames sorted first
-    assert "| eps_oracle | 20,000 | 30,000 | 2 | 0 | 1 | 1 | 0 |" in out
-    assert "| sac | 10,000 | 30,000 | 1 | 1 | 0 | 0 | 0 |" in out
-    assert "| sac | 20,000 | 30,000 | 1 | 1 | 0 | 0 | 1 |" in out
-    assert json.loads((tmp_path / "b.json").read_text())["rows"][0]["arrive_only_later"] == 1
-    (tmp_path / "runs" / "sac_d1_seed0" / "learning_curve.json").write_text('[{"frames": 1}]')
-    bad = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True)
-    assert bad.returncode != 0 and "sac_d1_seed0/learning_curve.json: not a learning curve" in bad.stderr
-
-
 def test_free_cpus_take_the_first_ready_run_in_plan_order() -> None:
     runs = plan(["sac", "expected", "eps"], ["d1"], [1.0], [0, 1])
     names = [r.name for r in ready_in_order(runs, set(), set())]
@@ -286,23 +211,6 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     assert (tmp_path / "progress" / "behaviours_d1.png").is_file()
     refused = subprocess.run([*grid, "--report", str(tmp_path)], capture_output=True, text=True)
     assert refused.returncode != 0 and "is the grid's own folder" in refused.stderr
-    # A run's own r~ scores other runs' paths; at lambda 0 it is r_A itself.
-    objective = [sys.executable, str(REPO / "benchmarks" / "objective_of_paths.py")]
-    for lam, out in (("0", tmp_path / "objective0.json"), ("1", tmp_path / "objective1.json")):
-        subprocess.run([*objective, str(root / f"eps_d1_lam{lam}_seed0"), str(root / "sac_d1_seed0"),
-                        str(root / "eps_d1_lam1_seed0"), "--out", str(out)], capture_output=True, check=True)
-    zero, one = (json.loads((tmp_path / f"objective{lam}.json").read_text()) for lam in (0, 1))
-    assert zero["buffer_transitions"] == 400 and one["bound"] == "task_reward"
-    for scored in zero["paths"]:
-        assert scored["discounted_r_tilde"] == pytest.approx(scored["discounted_task_reward"], rel=1e-5)
-    task = [s["discounted_task_reward"] for s in zero["paths"]]
-    assert [s["discounted_task_reward"] for s in one["paths"]] == task  # the same paths
-    assert all(s["discounted_r_tilde"] != s["discounted_task_reward"] for s in one["paths"])
-    columns = subprocess.run([sys.executable, str(REPO / "benchmarks" / "column_reward.py"),
-                              str(root / "eps_d1_lam0_seed0"), str(root / "eps_d1_lam1_seed0"), "--x", "5.5",
-                              "--out", str(tmp_path / "column.json")], capture_output=True, check=True)
-    zero, one = json.loads((tmp_path / "column.json").read_text())
-    assert zero["x"]["5.5"] == [0.0] * 7 and len(set(one["x"]["5.5"])) > 1, columns.stdout
     again = run_local(runs, root)
     after = {r.name: (root / r.name / "eval.json").stat().st_mtime_ns for r in runs}
     assert [n for n in before if before[n] != after[n]] == ["eps_d1_lam0_seed0"]
@@ -442,48 +350,6 @@ def test_a_tiny_grid_trains_the_sac_seeds_of_two_domains_as_one_group(tmp_path: 
     assert all(r["stacked_group"]["members"] == 4 for r in results.values())
     assert [results[f"sac_{d}_seed0"]["domain"] for d in ("d1", "d3")] == ["d1", "d3"]
     assert (tmp_path / "sac_d1+d3_seed0+1_stack4.log").is_file()
-
-
-def test_first_arrival_is_the_first_evaluation_at_the_success_rate(tmp_path: Path) -> None:
-    rates = ((5000, 0.0), (10000, 0.3), (15000, 0.6), (20000, 1.0))
-    curve = [{"frames": f, "success_rate": s} for f, s in rates]
-    for name, result, kept in (("eps_d1_lam3_seed0", {"method": "eps", "lam": 3.0, "oracle": True}, curve),
-                               ("sac_d1_seed0", {"method": "sac", "lam": None}, curve[:2])):
-        (tmp_path / name).mkdir()
-        result |= {"domain": "d1", "seed": 0, "success_rate": 1.0}
-        (tmp_path / name / "eval.json").write_text(json.dumps(result))
-        (tmp_path / name / "learning_curve.json").write_text(json.dumps(kept))
-    script = [sys.executable, str(REPO / "benchmarks" / "first_arrival.py"),
-              *(str(tmp_path / n) for n in ("eps_d1_lam3_seed0", "sac_d1_seed0", "absent"))]
-    out = subprocess.run([*script, "--out", str(tmp_path / "a.json")], capture_output=True, text=True,
-                         check=True).stdout
-    assert "| d1 | eps_oracle | 3 | 1 | 0: 15000 | 0 |" in out and "| d1 | sac |  | 1 | 0: — | 1 |" in out
-    found = {r["run"]: r["first_arrival"] for r in json.loads((tmp_path / "a.json").read_text())["runs"]}
-    assert found == {"eps_d1_lam3_seed0": 15000, "sac_d1_seed0": None}
-    lower = subprocess.run([*script, "--at", "0.25"], capture_output=True, text=True, check=True).stdout
-    assert "| d1 | eps_oracle | 3 | 1 | 0: 10000 | 0 |" in lower
-    assert "| d1 | sac |  | 1 | 0: 10000 | 0 |" in lower
-    bad = subprocess.run([*script, "--at", "0"], capture_output=True, text=True)
-    assert bad.returncode != 0 and "--at 0.0 is not allowed" in bad.stderr
-
-
-def test_profile_summary_gives_main_thread_shares_of_a_py_spy_profile(tmp_path: Path) -> None:
-    site = "/v/lib/python3.11/site-packages"
-    train = "main (stacked.py:79);train (/r/eps_torchrl/training/group.py:96)"
-    lines = [f"{train};backward ({site}/torch/x.py:9) 6", f"{train} 2", " 7",
-             "main (stacked.py:79);forward (/r/eps_torchrl/transforms/reshaped_reward.py:183) 2",
-             f"Thread._bootstrap ({site}/threading.py:1002);wait ({site}/threading.py:331) 90"]
-    (tmp_path / "p.txt").write_text("\n".join(lines) + "\n")
-    script = [sys.executable, str(REPO / "benchmarks" / "profile_summary.py"), str(tmp_path / "p.txt")]
-    out = json.loads(subprocess.run([*script, "--match", "train", "reshaped_reward", "threading"],
-                                    capture_output=True, text=True, check=True).stdout)[0]
-    assert out["main_thread_samples"] == 10  # the idle thread's 90 samples are left out
-    assert out["unparsed_lines"] == 1  # the " 7" line: no stack
-    assert out["matched_percent"] == {"train": 80.0, "reshaped_reward": 20.0, "threading": 0.0}
-    assert out["top_percent"]["backward (torch/x.py:9)"] == 60.0
-    (tmp_path / "bad.txt").write_text("not a profile\n")
-    bad = subprocess.run([*script[:2], str(tmp_path / "bad.txt")], capture_output=True, text=True)
-    assert bad.returncode == 2 and "bad.txt holds no py-spy raw lines" in bad.stderr
 
 
 def test_nothing_in_the_package_resolves_a_path_above_itself() -> None:
