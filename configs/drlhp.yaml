@@ -19,7 +19,7 @@ preferences:
   selector: disagreement
   # Christiano et al. normalise the learned reward to a fixed spread. With the reward alone
   # (no r_A to carry the pit's -100), keeping the learned scale ("shift") walks into the pit:
-  # saturated labels learn the pit only as "bad enough" (measured: D1 seed 0, return -84.4).
+  # saturated labels learn the pit only as "bad enough".
   normalizer: affine
   # Its statistics over every step, as measured; EPS takes them over non-terminal steps.
   normalizer_steps: all

@@ -41,8 +41,8 @@ class StackedSACUpdater:
         updaters: the members' recipe updaters (continuous ``SACLoss``, same net sizes and
             optimiser settings); read once here, so resumed members stack with their Adam state.
         bf16: run the forward under CPU autocast to bfloat16 (weights and Adam stay fp32).
-        fused_adam: PyTorch's fused Adam kernel, one pass per tensor (a K=5 bf16 step 1.30x
-            cheaper here, ``benchmarks/stacked_sac_cost.py --fused``). It rounds differently
+        fused_adam: PyTorch's fused Adam kernel, one pass per tensor (cheaper:
+            ``benchmarks/stacked_sac_cost.py --fused``). It rounds differently
             in the last bit; ``False`` is the recipe's Adam exactly.
     """
 
@@ -190,9 +190,8 @@ class FusedSACUpdater:
     It is the stacked step (``StackedSACUpdater``) of a group of one (``sac.updater=stacked``).
     The same SACLoss maths as the recipe's ``SACUpdater`` (without fused Adam, bit for bit where
     BLAS takes the same kernels for its batched matmuls, as on the Xeons here, and to float
-    rounding on an AMD EPYC), in batched matmuls with PyTorch's fused Adam: 1.4-1.6x cheaper
-    per update than TorchRL's SACLoss at one thread, 1.7-1.8x at two, on a CPU without bf16
-    instructions (1.5x on an AMX CPU; ``benchmarks/results/lone_stacked/``).
+    rounding on an AMD EPYC), in batched matmuls with PyTorch's fused Adam, which is cheaper per
+    update than TorchRL's SACLoss (``benchmarks/sac_update.py`` measures by how much).
     ``inner`` stays the run's ``SACUpdater``: its actor is the acting policy (``sync`` copies
     the step's weights into it) and its ``state_dict`` is the checkpoint, so checkpoints are
     the recipe's own.

@@ -1,11 +1,9 @@
 """What this CPU is, and whether bfloat16 matmuls pay on it.
 
-bf16 autocast is a speed-up only where the CPU multiplies bf16 natively (AMX or AVX512-BF16):
-on such a CPU a ``[10, 256, 256]`` bf16 ``bmm`` ran at about 700 GFLOP/s, but on a Xeon with
-AVX512 and no bf16 instructions (this project's machines are not all alike) the same bmm ran
-at 16 GFLOP/s against 64 in fp32, and a stacked 5-member bf16 SAC update took 2.7x its fp32
-time (``benchmarks/results/cpu_without_bf16/``). So ``--bf16`` means ``auto``: bf16 where it is
-native, fp32 elsewhere. Hand-written: torch reports its kernels' ISA level
+bf16 autocast is a speed-up only where the CPU multiplies bf16 natively (AMX or AVX512-BF16);
+without those instructions torch emulates bf16 and the same matmuls run several times slower
+than in fp32 (the docs' performance page gives the measurements). So ``--bf16`` means
+``auto``: bf16 where it is native, fp32 elsewhere. Hand-written: torch reports its kernels' ISA level
 (``torch.backends.cpu.get_cpu_capability``) but not whether the CPU has bf16 instructions.
 """
 
@@ -68,8 +66,8 @@ def warn_if_bf16_is_slow(bf16: bool, stacklevel: int = 3) -> None:
     """Warns when bf16 autocast is asked for on a CPU without bf16 instructions, where it is slower."""
     if bf16 and not native_bf16():
         warnings.warn("bf16=True on a CPU without bf16 instructions (no amx_bf16 or avx512_bf16): "
-                      "bf16 autocast will be slower than fp32 (a stacked SAC group took 2.58x in "
-                      "benchmarks/results/cpu_without_bf16); bf16 'auto' avoids it", stacklevel=stacklevel)
+                      "bf16 autocast will be slower than fp32 here, since torch emulates it; "
+                      "bf16 'auto' avoids it", stacklevel=stacklevel)
 
 
 def usable_cores() -> int:

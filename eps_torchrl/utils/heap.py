@@ -3,10 +3,9 @@
 PyTorch's CPU allocator hands each tensor to glibc's ``malloc`` and ``free``. A SAC update frees
 tens of MB of activations and gradients at its end; glibc gives that memory back to the kernel
 (trimming the heap top, or unmapping chunks over its mmap threshold), and the next update's
-first touch of every page is a page fault: about 3,000 minor faults per stacked 5-member 2x256
-update here. Raising glibc's trim and mmap thresholds keeps the memory mapped (the process's
-resident size stays at its peak): that update 1.13x faster (``benchmarks/heap_cost.py``), a
-grid group 1.06-1.21x (``benchmarks/results/heap_group_ab/``).
+first touch of every page is a page fault. Raising glibc's trim and mmap thresholds keeps the
+memory mapped (the process's resident size stays at its peak), so updates stop faulting; what
+that saves is measured by ``benchmarks/heap_cost.py`` and on the docs' performance page.
 
 Hand-written because no library sets this: the usual fix is an environment variable read at
 process start (``MALLOC_TRIM_THRESHOLD_``) or an ``LD_PRELOAD``-ed jemalloc/tcmalloc, neither
