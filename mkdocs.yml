@@ -12,6 +12,8 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - The method: method.md
+  - The domains: domains.md
+  - Humans and raters: humans.md
   - Architecture: architecture.md
   - Composing the parts: composing.md
   - Configuration: configuration.md

@@ -1,5 +1,6 @@
 """The documentation: the site builds with no broken link or reference, the configuration page is
-the schema's, and no file points at a machine's folders or at files outside the repository."""
+the schema's, every Python snippet runs or is a verbatim excerpt of a file that does, and no file
+points at a machine's folders or at files outside the repository."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import os
 import re
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 from helpers import REPO
@@ -51,3 +53,45 @@ def test_no_committed_file_holds_a_machine_path_or_points_outside_the_repository
     found = [f"{name}:{i + 1}" for name, text in committed_text_files().items() if name != "tests/test_docs.py"
              for i, line in enumerate(text.splitlines()) if machine.search(line) or outside.search(line)]
     assert not found, found
+
+
+PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+EXCERPT = re.compile(r"<!-- excerpt: ([\w./-]+) -->\n```python\n(.*?)```", re.S)
+SNIPPET = re.compile(r"(<!-- excerpt: [\w./-]+ -->\n)?```python\n(.*?)```", re.S)
+
+
+def is_excerpt(block: str, source: str) -> bool:
+    """``block`` is a run of consecutive lines of ``source``, dedented alike."""
+    want, lines = block.splitlines(), source.splitlines()
+    return any(textwrap.dedent("\n".join(lines[i:i + len(want)])).splitlines() == want
+               for i in range(len(lines) - len(want) + 1))
+
+
+def test_every_excerpt_is_verbatim_from_its_file() -> None:
+    """A snippet marked ``<!-- excerpt: FILE -->`` is FILE's lines as they are (FILE's own tests run it)."""
+    found = {(page.name, name): block for page in PAGES for name, block in EXCERPT.findall(page.read_text())}
+    assert {("README.md", "examples/compose_eps.py"), ("architecture.md", "recipes/eps_sac.py")} <= set(found)
+    assert len(found["README.md", "examples/compose_eps.py"].splitlines()) >= 20
+    for (page, name), block in found.items():
+        assert is_excerpt(block, (REPO / name).read_text()), f"{page}'s excerpt is not in {name}:\n{block}"
+
+
+def test_every_other_python_snippet_runs(tmp_path: Path) -> None:
+    """Each page's unmarked snippets run in order, each in a fresh namespace, in a fresh process
+    in an empty folder (what a user pasting them gets)."""
+    runner = ("import sys\nfor i, code in enumerate(sys.argv[1:]):\n"
+              "    print(f'--- snippet {i}', flush=True)\n"
+              "    exec(compile(code, f'snippet {i}', 'exec'), {})\n")
+    ran = 0
+    for page in PAGES:
+        blocks = [code for marker, code in SNIPPET.findall(page.read_text()) if not marker]
+        if not blocks:
+            continue
+        folder = tmp_path / page.stem
+        folder.mkdir()
+        done = subprocess.run([sys.executable, "-c", runner, *blocks], cwd=folder, capture_output=True,
+                              text=True, timeout=300)
+        assert done.returncode == 0, f"{page.name}: {done.stdout[-1500:]}\n{done.stderr[-3000:]}"
+        ran += len(blocks)
+    assert ran >= 3  # the domains' picture and the two on humans and raters
+    assert (tmp_path / "domains" / "domains.png").stat().st_size > 10_000

@@ -17,18 +17,6 @@ def test_learn_and_reshape_gives_a_reshaped_sample(capsys: pytest.CaptureFixture
     assert capsys.readouterr().out.strip().endswith("torch.Size([256, 1])")
 
 
-def test_the_readme_snippet_is_a_verbatim_excerpt_of_compose_eps() -> None:
-    """README's "Compose it yourself" block is the middle of examples/compose_eps.py, dedented:
-    what the README shows is what the tests run."""
-    import re
-
-    readme = (REPO / "README.md").read_text()
-    block = re.search(r"## Compose it yourself.*?```python\n(.*?)```", readme, re.S).group(1)
-    lines = (REPO / "examples" / "compose_eps.py").read_text().splitlines()
-    body = "\n".join(line[4:] if line.startswith("    ") else line for line in lines) + "\n"
-    assert len(block.splitlines()) >= 20 and block in body, block
-
-
 def load_example(name: str):
     return runpy.run_path(str(REPO / "examples" / f"{name}.py"), run_name=f"example_{name}")
 

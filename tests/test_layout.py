@@ -96,3 +96,18 @@ def test_every_terrain_is_drawn_in_a_colour_of_its_own() -> None:
     faces = {tuple(p.get_xy()): to_hex(p.get_facecolor()) for p in ax.patches}
     plt.close(fig)
     assert faces[(2, 3)] == colours["mud"] and faces[(3, 1)] == colours["grass"] and faces[(1, 2)] == "#ffffff"
+
+
+def test_the_domain_overview_shows_her_belief_against_the_truth() -> None:
+    """D3's picture reads her belief: ice far noisier than its true 0.05, sand 10x the true speed."""
+    from eps_torchrl.envs.domain import load_domain
+    from eps_torchrl.envs.motion import TerrainMotion
+    from eps_torchrl.evaluation.plots import motion_grids
+
+    d3 = load_domain("d3")
+    her_spread, her_speed = motion_grids(d3.believed_motion(), d3.layout, per_cell=2)
+    true_spread, true_speed = motion_grids(TerrainMotion(d3.layout), d3.layout, per_cell=2)
+    ice, sand = (1 * 2, 4 * 2 + 1), (1 * 2, 2 * 2)  # fine-grid cells on the ice road and the sand road
+    assert true_spread[ice] == pytest.approx(0.05) and her_spread[ice] >= 0.6
+    assert her_speed[sand] / true_speed[sand] == pytest.approx(10.0, rel=1e-4)
+    assert her_speed[ice] == pytest.approx(true_speed[ice])

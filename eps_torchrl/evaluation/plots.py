@@ -1,4 +1,4 @@
-"""Matplotlib drawings of a navigation domain with trajectories on top (appendix Figure 1 style)."""
+"""Matplotlib drawings of a navigation domain: trajectories on top (appendix Figure 1 style), and her belief."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from eps_torchrl.envs.layout import GOAL, PIT, WALL, Layout  # noqa: E402
+from eps_torchrl.envs.motion import MotionModel, TerrainMotion  # noqa: E402
 
 TERRAIN_COLOURS = {"ice": "#9fd3f0", "sand": "#f2dc8d"}
 KIND_COLOURS = {WALL: "#4a4a4a", PIT: "#8b5a2b", GOAL: "#3cb043"}
@@ -78,6 +79,60 @@ def save_paths_figure(
     draw_domain(layout, ax)
     draw_paths(ax, paths, colour=colour)
     ax.set_title(title or layout.name)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def motion_grids(motion: MotionModel, layout: Layout, per_cell: int = 8) -> tuple[torch.Tensor, torch.Tensor]:
+    """A motion model's spread (std of a step) and speed factor on a fine grid ``[n, n]`` over the layout."""
+    n = layout.size * per_cell
+    centres = (torch.arange(n, dtype=torch.float32) + 0.5) / per_cell
+    pos = torch.stack(torch.meshgrid(centres, centres, indexing="ij"), -1).reshape(-1, 2)
+    full_speed = torch.tensor([1.0, 0.0]).expand_as(pos)  # top speed, heading east
+    with torch.no_grad():
+        mean, std = motion(pos, full_speed)
+    speed = (mean - pos).norm(dim=-1) / layout.v_max
+    return std[:, 0].reshape(n, n), speed.reshape(n, n)
+
+
+def save_domain_overview(layouts: Sequence[Layout], beliefs: Sequence[MotionModel], path: str | Path) -> Path:
+    """One row per domain: the real world, then the step spread and the speed she believes.
+
+    The spread is the std of one step's Gaussian; the speed is hers over the true one on a log
+    scale, so white is "she is right", red "she thinks it faster" and blue "slower".
+    """
+    rows = len(layouts)
+    fig, axes = plt.subplots(rows, 3, figsize=(10.5, 3.4 * rows), dpi=100, squeeze=False)
+    for row, (layout, belief) in enumerate(zip(layouts, beliefs, strict=True)):
+        true_spread, true_speed = motion_grids(TerrainMotion(layout), layout)
+        her_spread, her_speed = motion_grids(belief, layout)
+        draw_domain(layout, axes[row, 0]).set_title(f"{layout.name}: the real world", fontsize=10)
+        per_cell = her_spread.shape[0] // layout.size
+        cells = torch.as_tensor(layout.cell_grid())
+        free = ((cells != WALL) & (cells != PIT)).repeat_interleave(per_cell, 0).repeat_interleave(per_cell, 1)
+        spreads = sorted({round(v, 3) for v in true_spread[free].tolist()})
+        for ax, grid, title, norm, cmap in (
+            (axes[row, 1], her_spread, f"step spread she believes (true: {', '.join(map(str, spreads))})",
+             matplotlib.colors.Normalize(0.0, 0.65), "magma_r"),
+            (axes[row, 2], her_speed / true_speed.clamp_min(1e-6), "her speed / the true speed",
+             matplotlib.colors.LogNorm(0.1, 10.0), "coolwarm")):
+            shown = torch.where(free, grid, torch.tensor(float("nan")))
+            image = ax.imshow(shown.T, origin="lower", extent=(0, layout.size, 0, layout.size),
+                              norm=norm, cmap=cmap)
+            fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
+            for x in range(layout.size):
+                for y in range(layout.size):
+                    if int(cells[x, y]) in (PIT, GOAL):
+                        ax.add_patch(Rectangle((x, y), 1, 1, facecolor=KIND_COLOURS[int(cells[x, y])],
+                                               edgecolor="none"))
+            ax.set_title(title, fontsize=9)
+            ax.set_xlim(0, layout.size)
+            ax.set_ylim(0, layout.size)
+            ax.set_aspect("equal")
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
