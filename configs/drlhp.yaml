@@ -5,6 +5,7 @@ defaults:
   - domain: d1
   - human: default
   - logger: wandb
+  - override hydra/job_logging: stdout
   - _self_
 
 method: drlhp
@@ -25,9 +26,11 @@ preferences:
   normalizer_steps: all
 run_dir: runs/${method}/${domain.name}/seed${seed}
 
+# hydra writes nothing: the run writes its checked config (config.yaml) into run_dir
+# itself, after every check passed, so a refused command leaves the folder as it was.
 hydra:
   run:
-    dir: ${run_dir}
+    dir: .
   job:
     chdir: false
-  output_subdir: .hydra
+  output_subdir: null

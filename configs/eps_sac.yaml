@@ -6,6 +6,7 @@ defaults:
   - domain: d1
   - human: default
   - logger: wandb
+  - override hydra/job_logging: stdout
   - _self_
 
 method: eps
@@ -16,9 +17,11 @@ task_weight: 1.0  # r~ = r_A + lam * u_norm
 oracle: false
 run_dir: runs/${method}/${domain.name}/lam${lam}_seed${seed}
 
+# hydra writes nothing: the run writes its checked config (config.yaml) into run_dir
+# itself, after every check passed, so a refused command leaves the folder as it was.
 hydra:
   run:
-    dir: ${run_dir}
+    dir: .
   job:
     chdir: false
-  output_subdir: .hydra
+  output_subdir: null

@@ -6,6 +6,7 @@ defaults:
   - domain: d1
   - human: default
   - logger: none
+  - override hydra/job_logging: stdout
   - _self_
 
 method: policy_shaping
@@ -17,9 +18,11 @@ compare:
   sac_run: ${sac_run}  # win rate and path distance against the SAC run it combines
 run_dir: runs/${method}/${domain.name}/seed${seed}
 
+# hydra writes nothing: the run writes its checked config (config.yaml) into run_dir
+# itself, after every check passed, so a refused command leaves the folder as it was.
 hydra:
   run:
-    dir: ${run_dir}
+    dir: .
   job:
     chdir: false
-  output_subdir: .hydra
+  output_subdir: null

@@ -3,6 +3,7 @@ defaults:
   - recipe_schema
   - domain: d1
   - logger: wandb
+  - override hydra/job_logging: stdout
   - _self_
 
 method: sac
@@ -10,9 +11,11 @@ seed: 0
 frames: 30000
 run_dir: runs/${method}/${domain.name}/seed${seed}
 
+# hydra writes nothing: the run writes its checked config (config.yaml) into run_dir
+# itself, after every check passed, so a refused command leaves the folder as it was.
 hydra:
   run:
-    dir: ${run_dir}
+    dir: .
   job:
     chdir: false
-  output_subdir: .hydra
+  output_subdir: null

@@ -82,12 +82,17 @@ def main(argv: list[str] | None = None) -> int:
             if str(c.get("human", {}).get("kind", "")).startswith("web"):
                 raise ConfigError(f"human={c.human.kind!r} in a stacked group: every member would wait "
                                   "for people in turn; allowed: synthetic humans (run web labelling alone)")
+        checkpoint = args.checkpoint or default_checkpoint(cfgs)
+        if checkpoint.is_file():  # a stopped group: its members' folders are theirs to continue
+            for c in cfgs:
+                last = Path(c.run_dir) / "checkpoints" / "last.pt"
+                c.resume = str(last) if last.is_file() else None  # its W&B run continues too
         runs = [BUILDERS[args.recipe](c) for c in cfgs]  # each seeds, then builds its nets
         bf16 = resolve_bf16(args.bf16)
         if args.bf16 == "auto":
             print(f"bf16 auto: {'bf16' if bf16 else 'fp32'} (native bf16: {bf16}; "
                   f"{cpu_record()['model']})", flush=True)
-        group = RunGroup(runs, args.checkpoint or default_checkpoint(cfgs), bf16=bf16)
+        group = RunGroup(runs, checkpoint, bf16=bf16)
         group.train()
         results = group.finish()
     except (ConfigError, CheckpointError, GroupError, StackedSACError, HydraException,

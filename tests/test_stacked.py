@@ -188,9 +188,17 @@ def test_a_lone_stacked_run_is_a_default_group_of_one(tmp_path: Path, bf16: str)
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
+def member(root: Path, name: str, *overrides: str):
+    """A group member; once the group checkpoint exists, built with resume= its own last.pt (as
+    recipes/stacked.py does), since its folder then holds a run."""
+    last = root / name / "checkpoints" / "last.pt"
+    resume = [f"resume={last}"] if (root / "group.pt").is_file() and last.is_file() else []
+    return eps.build(config(root / name, *overrides, *resume))
+
+
 def group_of_two(root: Path, frames: int) -> RunGroup:
-    return RunGroup([eps.build(config(root / "a", "lam=0.5", f"frames={frames}")),
-                     eps.build(config(root / "b", "lam=2", "seed=1", f"frames={frames}"))], root / "group.pt")
+    return RunGroup([member(root, "a", "lam=0.5", f"frames={frames}"),
+                     member(root, "b", "lam=2", "seed=1", f"frames={frames}")], root / "group.pt")
 
 
 def test_a_stopped_group_resumes_as_if_uninterrupted(tmp_path: Path) -> None:

@@ -90,6 +90,8 @@ class RecipeConfig:
     keep_freed_memory: bool = True
     run_dir: str = MISSING  # where the run writes eval.json, figures, checkpoints and logs
     resume: Any = None  # path to a checkpoint (e.g. RUN/checkpoints/last.pt)
+    # a new run (no resume) into a run_dir that holds a run replaces it (else it is refused)
+    overwrite: bool = False
     checkpoint_every: int = 5000  # frames between checkpoints (checkpoints/last.pt, written atomically)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     collect: CollectConfig = field(default_factory=CollectConfig)
@@ -290,6 +292,12 @@ def validate(cfg: DictConfig, schema: type | None = None) -> Domain:
     shaping = issubclass(schema, PolicyShapingConfig)
     if cfg.world not in WORLDS:
         raise ConfigError(f"world={cfg.world!r} is not allowed; allowed: {list(WORLDS)}")
+    for key in ("seed", "eval.seed"):
+        value = OmegaConf.select(cfg, key)
+        if not 0 <= value < 2**32:
+            raise ConfigError(f"{key}={value} is not allowed; allowed: an integer in [0, 2**32 - 1]")
+    if not str(cfg.run_dir).strip():
+        raise ConfigError("run_dir='' is not allowed; allowed: a folder path (where the run writes)")
     _positive("frames", cfg.frames)
     _positive("collect.num_envs", cfg.collect.num_envs)
     _positive("collect.frames_per_batch", cfg.collect.frames_per_batch)

@@ -27,6 +27,7 @@ from tqdm.auto import tqdm
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from eps_torchrl.training.loop import Run, sample_batches, update_metrics
 from eps_torchrl.training.run import BuiltRun
+from eps_torchrl.training.run_folder import remove_stale_temporaries
 from eps_torchrl.training.sac_update import METRIC_NAMES
 from eps_torchrl.training.stacked_sac import FusedSACUpdater, StackedSACUpdater
 from eps_torchrl.utils.atomic import atomic_write
@@ -92,6 +93,8 @@ class RunGroup:
     # ------------------------------------------------------------------ training
     def train(self) -> None:
         """Trains every member to the budget (resuming from the group checkpoint if it exists)."""
+        # a group killed inside its checkpoint's atomic write left the temporary beside it
+        remove_stale_temporaries(self.checkpoint.parent, f".{self.checkpoint.name}.*.tmp")
         if self.checkpoint.exists():
             self._resume(load_checkpoint(self.checkpoint))
         self.stacked = StackedSACUpdater([t.updater for t in self.members], bf16=self.bf16,

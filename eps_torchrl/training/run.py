@@ -30,6 +30,7 @@ from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, resolved_updater, validate
 from eps_torchrl.training.loggers import make_logger
 from eps_torchrl.training.loop import Evaluator, LoopSettings, Run
+from eps_torchrl.training.run_folder import RunFolderError, claim_run_dir, write_config
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
 from eps_torchrl.utils.atomic import atomic_write
 from eps_torchrl.utils.cpu import resolve_bf16, usable_cores
@@ -87,16 +88,18 @@ def seed_everything(seed: int) -> None:
 
 def prepare_run(cfg: DictConfig, schema: type | None = None) -> RunSetup:
     """Validates the config against the recipe's ``schema``, loads the checkpoint to resume (if
-    any), seeds, makes the logger."""
+    any), claims the run folder (``run_folder.claim_run_dir``) and writes the resolved config
+    there as ``config.yaml``, seeds, makes the logger."""
     domain = validate(cfg, schema)
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
+    # nothing is written before here: a refused config or checkpoint leaves the folder as it was
+    run_dir = claim_run_dir(cfg.run_dir, resume=checkpoint is not None, overwrite=cfg.overwrite)
+    config = OmegaConf.to_container(cfg, resolve=True)
+    write_config(run_dir, config)
     torch.set_num_threads(cfg.threads or usable_cores())
     if cfg.keep_freed_memory:
         keep_freed_memory()
     seed_everything(cfg.seed)
-    run_dir = Path(cfg.run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    config = OmegaConf.to_container(cfg, resolve=True)
     logger = make_logger(
         cfg.logger.backend, run_dir, exp_name=f"{cfg.method}-{domain.name}-seed{cfg.seed}",
         project=cfg.logger.project, mode=cfg.logger.mode, config=config,
@@ -216,7 +219,7 @@ def run_cli(train: Callable[[DictConfig], dict[str, Any]], cfg: DictConfig,
     ``error: ...`` (one line naming the value and what is allowed) and exits with status 2."""
     try:
         result = train(cfg)
-    except (ConfigError, LayoutError, CheckpointError) as err:
+    except (ConfigError, LayoutError, CheckpointError, RunFolderError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     print(f"{summary(result)} ({result['wall_seconds']:.0f} s) -> {cfg.run_dir}")
