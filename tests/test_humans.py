@@ -138,7 +138,11 @@ def test_her_scores_accuracy_is_how_often_her_own_scores_predict_her_answers() -
         ({"beta": 0.0}, "beta=0.0 must be > 0"),
         ({"mistake_rate": 1.5}, "mistake_rate=1.5 must be in [0, 1]"),
         ({"myopic_discount": 0.0}, "myopic_discount=0.0 must be in (0, 1]"),
-        ({"equal_margin": -1.0}, "equal_margin=-1.0 must be >= 0"),
+        ({"equal_margin": -1.0}, "equal_margin=-1.0 must be a finite number >= 0"),
+        ({"equal_margin": float("nan")}, "equal_margin=nan must be a finite number >= 0"),
+        ({"skip_threshold": float("nan")}, "skip_threshold=nan must be a finite number or None"),
+        ({"beta": float("nan")}, "beta=nan must be > 0"),
+        ({"mistake_rate": float("nan")}, "mistake_rate=nan must be in [0, 1]"),
     ],
 )
 def test_bad_labeler_settings(kwargs: dict, message: str) -> None:

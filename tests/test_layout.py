@@ -111,3 +111,31 @@ def test_the_domain_overview_shows_her_belief_against_the_truth() -> None:
     assert true_spread[ice] == pytest.approx(0.05) and her_spread[ice] >= 0.6
     assert her_speed[sand] / true_speed[sand] == pytest.approx(10.0, rel=1e-4)
     assert her_speed[ice] == pytest.approx(true_speed[ice])
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: d["floor"].update(noise=float("nan")), r"floor.noise=nan must be a finite number"),
+    (lambda d: d.update(v_max=float("inf")), r"v_max=inf must be a finite number"),
+    (lambda d: d.update(horizon=float("inf")), r"horizon=inf must be an integer"),
+    (lambda d: d.update(horizon=float("nan")), r"horizon=nan must be an integer"),
+    (lambda d: d.update(goal_reward=float("-inf")), r"goal_reward=-inf must be a finite number"),
+])
+def test_nan_or_infinite_layout_values_are_refused(edit, message: str) -> None:
+    """A NaN noise or an infinite speed used to train an agent that never moves."""
+    data = copy.deepcopy(d1())
+    edit(data)
+    with pytest.raises(LayoutError, match=message):
+        Layout.from_dict(data)
+
+
+@pytest.mark.parametrize("belief, message", [
+    ({"terrain": {"ice": {"noise": float("nan")}}}, "must be finite numbers > 0"),
+    ({"terrain": {"ice": {"noise": "wet"}}}, r"noise='wet' must be a number"),
+    ({"pit_fear": {"amplitude": float("nan"), "length": 1.0}}, "pit_fear_amplitude=nan must be a finite"),
+    ({"pit_fear": {"amplitude": 0.5, "length": float("inf")}}, "pit_fear_length=inf must be a finite"),
+])
+def test_nan_or_infinite_beliefs_are_refused(belief, message: str) -> None:
+    from eps_torchrl.humans import make_human
+
+    with pytest.raises(ValueError, match=message):
+        make_human("d3", belief=belief)

@@ -4,6 +4,7 @@ a refused command writes nothing, and what killed writes left behind is cleared.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -126,3 +127,17 @@ def test_a_refused_command_writes_nothing_into_a_finished_run(tmp_path: Path) ->
         assert listing(run) == before and sorted(p.name for p in tmp_path.iterdir()) == cwd_before
     assert "seed=-1 is not allowed; allowed: an integer in [0, 2**32 - 1]" in subprocess.run(
         [*base, "seed=-1", "overwrite=true"], cwd=tmp_path, env=env, capture_output=True, text=True).stderr
+
+
+@pytest.mark.parametrize("override, message", [
+    ("lam=nan", "lam=nan is not allowed; allowed: a finite number"),
+    ("sac.lr=inf", "sac.lr=inf is not allowed; allowed: a finite number"),
+    ("preferences.reward_lr=-inf", "preferences.reward_lr=-inf is not allowed"),
+    ("human.equal_margin=nan", "human.equal_margin=nan is not allowed"),
+])
+def test_nan_or_infinite_config_values_are_refused_before_anything_is_written(tmp_path: Path, override: str,
+                                                                             message: str) -> None:
+    eps = load_recipe("eps_sac")
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        eps.train_eps(tiny_config("eps_sac", tmp_path / "run", override))
+    assert not (tmp_path / "run").exists()

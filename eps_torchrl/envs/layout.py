@@ -7,6 +7,7 @@ the bad value and what is allowed.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -228,14 +229,15 @@ class Layout:
 
 
 def _int(name: str, key: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+            or int(value) != value):
         raise LayoutError(f"layout {name!r}: {key}={value!r} must be an integer")
     return int(value)
 
 
 def _float(name: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise LayoutError(f"layout {name!r}: {key}={value!r} must be a number")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise LayoutError(f"layout {name!r}: {key}={value!r} must be a finite number")
     return float(value)
 
 

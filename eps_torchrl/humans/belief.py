@@ -6,6 +6,7 @@ simulate the world she imagines, and ``log T_H`` and ``KL(T_A || T_H)`` stay clo
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import torch
@@ -49,10 +50,10 @@ class BeliefMotion(MotionModel):
         if unknown:
             raise ValueError(
                 f"belief terrain {unknown} not in layout {layout.name!r}; allowed: {sorted(known)}")
-        if pit_fear_amplitude < 0:
-            raise ValueError(f"pit_fear_amplitude={pit_fear_amplitude} must be >= 0")
-        if pit_fear_length <= 0:
-            raise ValueError(f"pit_fear_length={pit_fear_length} must be > 0")
+        if not (math.isfinite(pit_fear_amplitude) and pit_fear_amplitude >= 0):
+            raise ValueError(f"pit_fear_amplitude={pit_fear_amplitude} must be a finite number >= 0")
+        if not (math.isfinite(pit_fear_length) and pit_fear_length > 0):
+            raise ValueError(f"pit_fear_length={pit_fear_length} must be a finite number > 0")
         speed, noise = layout.terrain_grids()
         names = layout.terrain_name_grid()
         for x in range(layout.size):
@@ -62,8 +63,13 @@ class BeliefMotion(MotionModel):
                 if extra:
                     raise ValueError(f"belief of {names[x][y]!r} has unknown key(s) {extra}; "
                                      "allowed: speed_factor, noise")
+                for key, value in belief.items():
+                    if isinstance(value, bool) or not isinstance(value, (int, float)):
+                        raise ValueError(f"belief of {names[x][y]!r}: {key}={value!r} must be a number")
                 speed[x, y] = float(belief.get("speed_factor", speed[x, y]))
                 noise[x, y] = float(belief.get("noise", noise[x, y]))
+        if not (torch.isfinite(speed).all() and torch.isfinite(noise).all()):
+            raise ValueError("believed speed factors and noise must be finite numbers > 0")
         if (speed <= 0).any() or (noise <= 0).any():
             raise ValueError("believed speed factors and noise must be > 0")
         self.register_buffer("speed_factor", speed)

@@ -7,6 +7,7 @@ discounting are shared by the navigation humans and the driving raters.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,8 +35,10 @@ class LabelerSettings:
             raise ValueError(f"beta={self.beta} must be > 0")
         if not 0.0 <= self.mistake_rate <= 1.0:
             raise ValueError(f"mistake_rate={self.mistake_rate} must be in [0, 1]")
-        if self.equal_margin < 0:
-            raise ValueError(f"equal_margin={self.equal_margin} must be >= 0")
+        if not (math.isfinite(self.equal_margin) and self.equal_margin >= 0):
+            raise ValueError(f"equal_margin={self.equal_margin} must be a finite number >= 0")
+        if self.skip_threshold is not None and not math.isfinite(self.skip_threshold):
+            raise ValueError(f"skip_threshold={self.skip_threshold} must be a finite number or None")
         if not 0.0 < self.myopic_discount <= 1.0:
             raise ValueError(f"myopic_discount={self.myopic_discount} must be in (0, 1]")
 

@@ -7,6 +7,7 @@ ranges hydra cannot (one line naming the value and what is allowed).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
@@ -269,6 +270,20 @@ def _positive(key: str, value: Any, allow_zero: bool = False) -> None:
         raise ConfigError(f"{key}={value!r} is not allowed; allowed: {allowed}")
 
 
+INFINITY_ALLOWED = ("human.beta",)  # beta=inf (with deterministic) is a perfectly rational labeler
+
+
+def _check_finite(node: Any, prefix: str = "") -> None:
+    """Every number in the config is finite: a NaN or inf would train silently to nonsense."""
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for key, value in items:
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, float) and not math.isfinite(value) and not (
+                math.isinf(value) and value > 0 and name in INFINITY_ALLOWED):
+            raise ConfigError(f"{name}={value} is not allowed; allowed: a finite number")
+        _check_finite(value, name)
+
+
 def _check_known_keys(cfg: DictConfig, schema: type, prefix: str = "") -> None:
     """Rejects keys the schema lacks (hydra lets ``+key=value`` add them)."""
     known = {f.name: f for f in fields(schema)}
@@ -288,6 +303,7 @@ def validate(cfg: DictConfig, schema: type | None = None) -> Domain:
     by default the one of ``cfg.method``); returns the parsed domain."""
     schema = schema or _schema_of(cfg)
     _check_known_keys(cfg, schema)
+    _check_finite(OmegaConf.to_container(cfg, resolve=True))
     preference = issubclass(schema, PreferenceRecipeConfig)
     shaping = issubclass(schema, PolicyShapingConfig)
     if cfg.world not in WORLDS:
