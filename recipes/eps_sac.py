@@ -50,6 +50,7 @@ from eps_torchrl.training.preference_outputs import (
 )
 from eps_torchrl.training.run import (
     BuiltRun,
+    cli_main,
     finish_run,
     loop_settings,
     make_evaluator,
@@ -150,4 +151,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli_main(main)

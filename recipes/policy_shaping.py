@@ -22,7 +22,7 @@ from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
 from eps_torchrl.modules import PolicyShaping
 from eps_torchrl.training.config import PolicyShapingConfig, register_schema
 from eps_torchrl.training.preference_outputs import belief_of
-from eps_torchrl.training.run import prepare_run, run_cli, write_results
+from eps_torchrl.training.run import cli_main, prepare_run, run_cli, write_results
 from eps_torchrl.training.trained import load_trained_actor
 
 register_schema()
@@ -58,4 +58,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli_main(main)

@@ -27,6 +27,7 @@ from eps_torchrl.training.loop import MetricLog, Run
 from eps_torchrl.training.run import (
     BuiltRun,
     believed_world_results,
+    cli_main,
     finish_run,
     loop_settings,
     make_evaluator,
@@ -101,4 +102,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    cli_main(main)

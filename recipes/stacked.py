@@ -34,7 +34,7 @@ from eps_torchrl.training.checkpoint import CheckpointError
 from eps_torchrl.training.config import ConfigError
 from eps_torchrl.training.group import GroupError, RunGroup
 from eps_torchrl.training.preference_outputs import summary_line
-from eps_torchrl.training.run import BuiltRun
+from eps_torchrl.training.run import BuiltRun, broken_yaml, config_folders
 from eps_torchrl.training.stacked_sac import StackedSACError
 from eps_torchrl.utils.cpu import BF16_MODES, cpu_record, resolve_bf16
 
@@ -70,6 +70,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="stacked update in bfloat16 autocast: auto (the bare flag) where the CPU has "
                          "bf16 instructions, on always, off (default) never")
     args = ap.parse_args(own)
+    problem = broken_yaml(config_folders([*common, *(o for m in args.member for o in m.split())]))
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     try:
         cfgs = member_configs(args.recipe, args.member, common)
         for c in cfgs:

@@ -141,3 +141,19 @@ def test_nan_or_infinite_config_values_are_refused_before_anything_is_written(tm
     with pytest.raises(ConfigError, match=re.escape(message)):
         eps.train_eps(tiny_config("eps_sac", tmp_path / "run", override))
     assert not (tmp_path / "run").exists()
+
+
+def test_a_broken_yaml_file_is_refused_in_one_line_before_hydra_composes(tmp_path: Path) -> None:
+    """hydra reports a YAML error as ~90 lines of stack trace; the recipes and the group CLI refuse it
+    in one line naming the file and where."""
+    (tmp_path / "mine" / "domain").mkdir(parents=True)
+    (tmp_path / "mine" / "domain" / "bad.yaml").write_text("name: bad\nsize: [7\n")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    search = "hydra.searchpath=[file://mine]"
+    for command in ([str(REPO / "recipes" / "sac.py"), "domain=bad", search, "run_dir=run"],
+                    [str(REPO / "recipes" / "stacked.py"), "sac", "--member", "seed=0 run_dir=run", "--",
+                     "domain=bad", search]):
+        out = subprocess.run([sys.executable, *command], cwd=tmp_path, env=env, capture_output=True, text=True)
+        assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+        assert out.stderr.startswith("error: mine/domain/bad.yaml is not valid YAML (line 3, column 1)")
+        assert not (tmp_path / "run").exists()

@@ -14,11 +14,13 @@ import random
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+import yaml
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.record.loggers import Logger
@@ -32,7 +34,7 @@ from eps_torchrl.training.loggers import make_logger
 from eps_torchrl.training.loop import Evaluator, LoopSettings, Run
 from eps_torchrl.training.run_folder import RunFolderError, claim_run_dir, write_config
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
-from eps_torchrl.utils.atomic import atomic_write
+from eps_torchrl.utils.atomic import AtomicWriteError, atomic_write
 from eps_torchrl.utils.cpu import resolve_bf16, usable_cores
 from eps_torchrl.utils.heap import keep_freed_memory, peak_resident_mb
 
@@ -222,7 +224,48 @@ def run_cli(train: Callable[[DictConfig], dict[str, Any]], cfg: DictConfig,
     except (ConfigError, LayoutError, CheckpointError, RunFolderError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+    except AtomicWriteError as err:  # a full disk: the last checkpoint is whole, so resume= works
+        print(f"error: {err.strerror}", file=sys.stderr)
+        sys.exit(1)
     print(f"{summary(result)} ({result['wall_seconds']:.0f} s) -> {cfg.run_dir}")
+
+
+def broken_yaml(folders: list[Path]) -> str | None:
+    """The first YAML file under ``folders`` that does not parse, as one line; None if all do."""
+    for folder in folders:
+        for path in sorted(folder.rglob("*.yaml")):
+            try:
+                yaml.safe_load(path.read_text())
+            except yaml.YAMLError as err:
+                mark = getattr(err, "problem_mark", None)
+                where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+                problem = getattr(err, "problem", None) or type(err).__name__
+                return f"{path} is not valid YAML{where}: {problem}; allowed: a file that parses as YAML"
+            except (OSError, UnicodeDecodeError) as err:
+                return f"{path} cannot be read ({err}); allowed: a readable UTF-8 YAML file"
+    return None
+
+
+def config_folders(argv: list[str]) -> list[Path]:
+    """The package's configs and the ``hydra.searchpath=[file://...]`` folders a command adds."""
+    folders = [Path(str(resources.files("eps_torchrl.configs")))]
+    for arg in argv:
+        if arg.lstrip("+").startswith("hydra.searchpath="):
+            for entry in arg.split("=", 1)[1].strip("[]").split(","):
+                entry = entry.strip().strip("'\"")
+                if entry.startswith("file://") and Path(entry[len("file://"):]).is_dir():
+                    folders.append(Path(entry[len("file://"):]))
+    return folders
+
+
+def cli_main(main: Callable[[], None], argv: list[str] | None = None) -> None:
+    """A recipe's ``__main__``: a YAML file that does not parse is refused in one line before
+    hydra composes the config (hydra reports it as a long stack trace); then ``main()``."""
+    problem = broken_yaml(config_folders(sys.argv[1:] if argv is None else argv))
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        sys.exit(2)
+    main()
 
 
 def save_eval_trajectories(episodes: TensorDictBase, path: Path) -> None:
@@ -237,6 +280,7 @@ def load_eval_trajectories(path: str | Path) -> TensorDictBase:
 
 
 __all__ = [
-    "BuiltRun", "RunSetup", "believed_world_results", "finish_run", "load_eval_trajectories", "loop_settings",
-    "make_evaluator", "prepare_run", "run_cli", "sac_settings", "seed_everything", "write_results",
+    "BuiltRun", "RunSetup", "believed_world_results", "cli_main", "finish_run", "load_eval_trajectories",
+    "loop_settings", "make_evaluator", "prepare_run", "run_cli", "sac_settings", "seed_everything",
+    "write_results",
 ]
