@@ -69,6 +69,29 @@ def test_several_people_per_pair_when_asked(tmp_path: Path) -> None:
     assert store.next_pair("carol") is None
 
 
+def test_a_pair_handed_to_one_person_goes_to_no_one_else_while_her_lease_lasts(tmp_path: Path) -> None:
+    """answers_per_pair=1 used to hand the same pair to everyone (up to 8 answers a pair)."""
+    store = filled_store(tmp_path / "labels.sqlite", n=3, lease_s=0.5)
+    assert [store.next_pair(who)["id"] for who in ("ann", "bob", "cat")] == [1, 2, 3]
+    assert store.next_pair("dan") is None  # every pair is out with someone
+    assert store.next_pair("ann")["id"] == 1  # a reload shows her the same pair
+    time.sleep(0.6)  # bob walked away: his lease ran out
+    assert store.next_pair("dan")["id"] == 1
+    store.answer(1, "dan", "left")
+    with pytest.raises(LabelError, match=r"pair 1 already has its 1 answer\(s\)") as late:
+        store.answer(1, "ann", "right")  # ann's lease had expired and dan answered first
+    assert late.value.status == 409 and len(store.answers()) == 1
+
+
+def test_no_pair_gets_more_answers_than_asked_even_without_a_lease(tmp_path: Path) -> None:
+    store = filled_store(tmp_path / "labels.sqlite", n=1, answers_per_pair=2)
+    store.answer(1, "ann", "left")
+    store.answer(1, "bob", "right")
+    with pytest.raises(LabelError, match="already has its 2 answer"):
+        store.answer(1, "cat", "left")
+    assert [a.annotator for a in store.answers()] == ["ann", "bob"]
+
+
 def test_dataset_import_then_export_is_identical(tmp_path: Path) -> None:
     dataset = PreferenceDataset()
     dataset.append(rollout_pairs(), torch.tensor([1.0, 0.0, 0.5, float("nan")]), "alice", when=100.0)
@@ -140,6 +163,12 @@ def test_pages_clips_and_answers_through_the_api(service: LabellingServer) -> No
     ("/api/answer?token=secret", b"{not json", 400, "not JSON"),
     ("/api/answer?token=secret", b"x" * 5000, 413, "5000 bytes"),
     ("/api/unknown?token=secret", {}, 404, "no endpoint"),
+    # these three dropped the connection with a traceback in the server's log
+    ("/api/answer?token=secret", {"pair_id": 1, "who": "ann", "choice": ["left"]}, 400, "choice=\"['left']\""),
+    ("/api/answer?token=secret", {"pair_id": 1, "who": "ann", "choice": {}}, 400, "choice='{}'"),
+    ("/api/answer?token=secret", {"pair_id": 2**70, "who": "ann", "choice": "left"}, 400, "positive integer"),
+    ("/api/answer?token=secret", {"pair_id": -1, "who": "ann", "choice": "left"}, 400, "positive integer"),
+    ("/api/answer?token=secret", {"pair_id": 1, "who": ["ann"], "choice": "left"}, 400, "annotator=['ann']"),
 ])
 def test_bad_requests_get_a_4xx_and_write_nothing(service, route, body, status, message) -> None:
     got, reply = request(api(service, route), body)

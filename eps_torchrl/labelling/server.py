@@ -134,6 +134,8 @@ class _Handler(BaseHTTPRequestHandler):
                 self._error(HTTPStatus.NOT_FOUND, f"no page {route!r}")
         except LabelError as err:
             self._error(err.status, str(err))
+        except Exception as err:  # noqa: BLE001 - a reply, not a dropped connection
+            self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"the service failed: {type(err).__name__}")
 
     def do_POST(self) -> None:  # noqa: N802 - stdlib's name
         route = urlparse(self.path).path
@@ -165,6 +167,9 @@ class _Handler(BaseHTTPRequestHandler):
             answer = self.service.store.answer(body["pair_id"], body["who"], body["choice"])
         except LabelError as err:
             self._error(err.status, str(err))
+            return
+        except Exception as err:  # noqa: BLE001 - a reply, not a dropped connection
+            self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"the service failed: {type(err).__name__}")
             return
         self._json(HTTPStatus.OK, {"answer_id": answer.id, "progress":
                                    self.service.store.progress(answer.annotator)})

@@ -2,7 +2,10 @@
 
 SQLite in WAL mode with ``synchronous=FULL``: each answer is one transaction committed
 before the service acknowledges it, so a killed service loses nothing it acknowledged, and
-several labellers (threads or processes) can read and write at once. Pair tensors are kept
+several labellers (threads or processes) can read and write at once. A pair handed to a
+person is leased to her for ``lease_s`` seconds, so others are given other pairs meanwhile,
+and no pair ever gets more than ``answers_per_pair`` answers: the count is checked in the
+transaction that records the answer. Pair tensors are kept
 as ``.npz`` bytes read without pickle, so the database round-trips a
 :class:`~eps_torchrl.preferences.PreferenceDataset` exactly.
 """
@@ -37,6 +40,8 @@ FORMAT_VERSION = 1
 # What a person can answer and the label mu(1) each becomes (NaN: "can't tell", kept as skipped).
 CHOICES = {"left": 1.0, "right": 0.0, "equal": 0.5, "cant_tell": math.nan}
 MAX_ANNOTATOR_LENGTH = 64
+MAX_ID = 2**63 - 1  # SQLite's INTEGER
+LEASE_S = 300.0  # how long a pair handed to someone is kept from others (she is watching its clips)
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -54,6 +59,12 @@ CREATE TABLE IF NOT EXISTS answers (
     choice TEXT NOT NULL,
     created REAL NOT NULL,
     UNIQUE (pair_id, annotator)
+);
+CREATE TABLE IF NOT EXISTS leases (
+    pair_id INTEGER NOT NULL REFERENCES pairs(id),
+    annotator TEXT NOT NULL,
+    expires REAL NOT NULL,
+    PRIMARY KEY (pair_id, annotator)
 );
 """
 
@@ -108,15 +119,20 @@ class LabelStore:
 
     Args:
         path: the database file.
-        answers_per_pair: how many different people should answer each pair before it
-            stops being offered (1: share the work; more: measure agreement).
+        answers_per_pair: how many different people answer each pair (1: share the work;
+            more: measure agreement); a further answer is refused.
+        lease_s: seconds a pair handed to someone is held for her answer before it may go
+            to another person.
     """
 
-    def __init__(self, path: str | Path, answers_per_pair: int = 1) -> None:
-        if answers_per_pair < 1:
-            raise ValueError(f"answers_per_pair={answers_per_pair} must be >= 1")
+    def __init__(self, path: str | Path, answers_per_pair: int = 1, lease_s: float = LEASE_S) -> None:
+        if isinstance(answers_per_pair, bool) or not isinstance(answers_per_pair, int) or answers_per_pair < 1:
+            raise ValueError(f"answers_per_pair={answers_per_pair!r} is not allowed; allowed: an integer >= 1")
+        if not (isinstance(lease_s, (int, float)) and math.isfinite(lease_s) and lease_s > 0):
+            raise ValueError(f"lease_s={lease_s!r} is not allowed; allowed: a number of seconds > 0")
         self.path = Path(path)
         self.answers_per_pair = answers_per_pair
+        self.lease_s = float(lease_s)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with self._connect() as db:
             db.executescript(SCHEMA)
@@ -189,14 +205,33 @@ class LabelStore:
         return out
 
     def next_pair(self, annotator: str) -> dict[str, Any] | None:
-        """The oldest pair this person has not answered that still needs answers, with its clips."""
+        """The pair to show this person, leased to her: the one she already holds, else the
+        oldest she has not answered whose answers and others' live leases leave room."""
         annotator = check_annotator(annotator)
+        now = time.time()
         with self._connect() as db:
-            row = db.execute(
-                """SELECT p.id, p.clips FROM pairs p
-                   WHERE NOT EXISTS (SELECT 1 FROM answers a WHERE a.pair_id = p.id AND a.annotator = ?)
-                     AND (SELECT COUNT(*) FROM answers a WHERE a.pair_id = p.id) < ?
-                   ORDER BY p.id LIMIT 1""", (annotator, self.answers_per_pair)).fetchone()
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                db.execute("DELETE FROM leases WHERE expires <= ?", (now,))
+                db.execute("""DELETE FROM leases WHERE pair_id IN (SELECT pair_id FROM answers
+                              GROUP BY pair_id HAVING COUNT(*) >= ?)""", (self.answers_per_pair,))
+                row = db.execute(
+                    """SELECT p.id, p.clips FROM leases l JOIN pairs p ON p.id = l.pair_id
+                       WHERE l.annotator = ? ORDER BY p.id LIMIT 1""", (annotator,)).fetchone()
+                if row is None:
+                    row = db.execute(
+                        """SELECT p.id, p.clips FROM pairs p
+                           WHERE NOT EXISTS (SELECT 1 FROM answers a WHERE a.pair_id = p.id AND a.annotator = ?)
+                             AND (SELECT COUNT(*) FROM answers a WHERE a.pair_id = p.id)
+                               + (SELECT COUNT(*) FROM leases l WHERE l.pair_id = p.id) < ?
+                           ORDER BY p.id LIMIT 1""", (annotator, self.answers_per_pair)).fetchone()
+                if row is not None:
+                    db.execute("INSERT OR REPLACE INTO leases VALUES (?, ?, ?)",
+                               (row[0], annotator, now + self.lease_s))
+                db.execute("COMMIT")
+            except BaseException:
+                db.execute("ROLLBACK")
+                raise
         if row is None:
             return None
         return {"id": row[0], **json.loads(row[1])}
@@ -217,17 +252,24 @@ class LabelStore:
     # ------------------------------------------------------------------ answers
     def answer(self, pair_id: Any, annotator: Any, choice: Any) -> Answer:
         """Records one answer in its own transaction; refuses anything invalid, writing nothing."""
-        if choice not in CHOICES:
+        if not isinstance(choice, str) or choice not in CHOICES:
             raise LabelError(f"choice={str(choice)[:40]!r} is not allowed; allowed: {list(CHOICES)}")
         annotator = check_annotator(annotator)
-        if isinstance(pair_id, bool) or not isinstance(pair_id, int):
-            raise LabelError(f"pair_id={str(pair_id)[:40]!r} is not allowed; allowed: an integer pair id")
+        if isinstance(pair_id, bool) or not isinstance(pair_id, int) or not 0 < pair_id <= MAX_ID:
+            raise LabelError(f"pair_id={str(pair_id)[:40]!r} is not allowed; allowed: a positive integer "
+                             "pair id")
         now = time.time()
         with self._connect() as db:
             db.execute("BEGIN IMMEDIATE")
             try:
                 if db.execute("SELECT 1 FROM pairs WHERE id=?", (pair_id,)).fetchone() is None:
                     raise LabelError(f"pair {pair_id} does not exist", status=404)
+                given = db.execute("SELECT COUNT(*) FROM answers WHERE pair_id=? AND annotator<>?",
+                                   (pair_id, annotator)).fetchone()[0]
+                if given >= self.answers_per_pair:
+                    raise LabelError(f"pair {pair_id} already has its {self.answers_per_pair} answer(s); "
+                                     "ask /api/next for another", status=409)
+                db.execute("DELETE FROM leases WHERE pair_id=? AND annotator=?", (pair_id, annotator))
                 try:
                     cur = db.execute(
                         "INSERT INTO answers (pair_id, annotator, choice, created) VALUES (?, ?, ?, ?)",
