@@ -123,6 +123,54 @@ def test_cli_import_export_round_trip_and_errors(tmp_path: Path) -> None:
     assert not (tmp_path / "none.sqlite").exists() and not (tmp_path / "x.npz").exists()
 
 
+def dataset_file(path: Path, annotator: str = "alice", **edits) -> Path:
+    """A saved dataset, then its arrays or metadata edited (``meta=`` a dict merged into it)."""
+    import numpy as np
+
+    dataset = PreferenceDataset()
+    dataset.append(rollout_pairs(), torch.tensor([1.0, 0.0, 0.5, 1.0]), annotator, when=5.0)
+    dataset.save(path)
+    if edits:
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files}
+        meta = {**json.loads(arrays["meta"].tobytes().decode()), **edits.pop("meta", {})}
+        arrays.update(edits, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8))
+        np.savez(path, **arrays)
+    return path
+
+
+@pytest.mark.parametrize("edit, message", [
+    ({"annotator": "x" * 100}, "annotator="),
+    ({"annotator": "bad\nname"}, "annotator="),
+    ({"meta": {"segment_length": "six"}}, "segment_length='six' is not a positive integer"),
+    ({"meta": {"annotators": "alice"}}, "annotators='alice' is not a list of names"),
+    ({"labels": [[1.0, 0.0, 0.5, 1.0]]}, "labels has shape [1, 4]"),
+    ({"labels": [1.0, 0.0, 0.3, 1.0]}, "a label that is not 1, 0 or 0.5"),
+    ({"annotator_ids": [0, 0, 0, 7]}, "annotator_ids run from 0 to 7 but there are 1 annotators"),
+])
+def test_a_refused_import_adds_nothing_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                   edit: dict, message: str) -> None:
+    """Pairs used to be committed before answers were checked (stray open pairs, duplicated on a
+    retry), bad metadata or arrays gave 13-23-line tracebacks, and an empty database was left."""
+    import numpy as np
+
+    from eps_torchrl.labelling.__main__ import main
+
+    edit = {k: np.asarray(v) if isinstance(v, list) else v for k, v in edit.items()}
+    annotator = edit.pop("annotator", "alice")
+    bad = dataset_file(tmp_path / "bad.npz", annotator, **edit)
+    new_db, db = tmp_path / "new.sqlite", tmp_path / "labels.sqlite"
+    assert main(["import", "--db", str(db), "--dataset", str(dataset_file(tmp_path / "ok.npz")),
+                 "--domain", "d1"]) == 0
+    capsys.readouterr()
+    for target in (db, new_db):
+        assert main(["import", "--db", str(target), "--dataset", str(bad), "--domain", "d1"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and message in err and len(err.strip().splitlines()) == 1, err
+    assert LabelStore(db).progress() == {"pairs": 4, "open": 0, "answers": 4, "mine": 0}
+    assert not new_db.exists() and not Path(f"{new_db}-wal").exists()
+
+
 # ---------------------------------------------------------------------- the API
 @pytest.fixture
 def service(tmp_path: Path):

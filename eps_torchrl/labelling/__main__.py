@@ -42,9 +42,14 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    existed = args.db.exists()
     try:
         if args.command != "import" and not args.db.is_file():
             raise LabelError(f"label database {str(args.db)!r} does not exist")
+        if args.command == "import":  # everything checked before the database is touched
+            dataset = PreferenceDataset.load(args.dataset)
+            layout = load_layout(args.domain)
+            clips = navigation_clips(dataset.pairs, layout.size)
         store = LabelStore(args.db, **({"answers_per_pair": args.answers_per_pair}
                                        if args.command == "serve" else {}))
         if args.command == "serve":
@@ -57,11 +62,8 @@ def main(argv: list[str] | None = None) -> int:
             except KeyboardInterrupt:
                 pass
         elif args.command == "import":
-            dataset = PreferenceDataset.load(args.dataset)
-            layout = load_layout(args.domain)
-            store.set_meta("domain", args.domain)
-            ids = store.import_dataset(dataset, navigation_clips(dataset.pairs, layout.size),
-                                       with_answers=not args.pairs_only)
+            ids = store.import_dataset(dataset, clips, with_answers=not args.pairs_only,
+                                       meta={"domain": args.domain})
             print(f"imported {len(ids)} pairs into {args.db}")
         else:
             dataset = store.to_dataset()
@@ -70,6 +72,9 @@ def main(argv: list[str] | None = None) -> int:
             dataset.save(args.out)
             print(f"exported {len(dataset)} answers to {args.out}")
     except (LabelError, PreferenceDataError, ValueError) as err:
+        if args.command == "import" and not existed:  # a refused import leaves no empty database
+            for suffix in ("", "-wal", "-shm"):
+                Path(f"{args.db}{suffix}").unlink(missing_ok=True)
         print(f"error: {err}", file=sys.stderr)
         return 2
     return 0

@@ -170,6 +170,19 @@ class LabelStore:
     def add_pairs(self, pairs: TensorDictBase, clips: Sequence[dict[str, Any]],
                   source: str = "recipe") -> list[int]:
         """Stores pairs ``[n, 2, k]`` with one clip description per pair; returns their ids."""
+        rows = self._pair_rows(pairs, clips, source)
+        with self._connect() as db:
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                ids = self._insert_pairs(db, rows, int(pairs.shape[2]))
+                db.execute("COMMIT")
+            except BaseException:
+                db.execute("ROLLBACK")
+                raise
+        return ids
+
+    def _pair_rows(self, pairs: TensorDictBase, clips: Sequence[dict[str, Any]], source: str) -> list[tuple]:
+        """The rows of ``pairs`` for the pairs table, after checking them against the database."""
         check_pairs(pairs)
         if len(clips) != pairs.shape[0]:
             raise PreferenceDataError(f"{len(clips)} clips for {pairs.shape[0]} pairs")
@@ -178,15 +191,14 @@ class LabelStore:
             raise PreferenceDataError(
                 f"segments of length {pairs.shape[2]} cannot join a database of length {length}")
         now = time.time()
-        rows = [(now, source, json.dumps(clip), _pair_to_bytes(pairs[i])) for i, clip in enumerate(clips)]
-        with self._connect() as db:
-            db.execute("BEGIN IMMEDIATE")
-            if length is None:
-                db.execute("INSERT OR REPLACE INTO meta VALUES ('segment_length', ?)",
-                           (json.dumps(int(pairs.shape[2])),))
-            first = db.execute("SELECT COALESCE(MAX(id), 0) FROM pairs").fetchone()[0] + 1
-            db.executemany("INSERT INTO pairs (created, source, clips, tensors) VALUES (?, ?, ?, ?)", rows)
-            db.execute("COMMIT")
+        return [(now, source, json.dumps(clip), _pair_to_bytes(pairs[i])) for i, clip in enumerate(clips)]
+
+    @staticmethod
+    def _insert_pairs(db: sqlite3.Connection, rows: list[tuple], segment_length: int) -> list[int]:
+        """Inserts pair rows inside the caller's transaction; their ids."""
+        db.execute("INSERT OR IGNORE INTO meta VALUES ('segment_length', ?)", (json.dumps(segment_length),))
+        first = db.execute("SELECT COALESCE(MAX(id), 0) FROM pairs").fetchone()[0] + 1
+        db.executemany("INSERT INTO pairs (created, source, clips, tensors) VALUES (?, ?, ?, ?)", rows)
         return list(range(first, first + len(rows)))
 
     def pair_tensors(self, ids: Sequence[int]) -> TensorDict:
@@ -303,19 +315,36 @@ class LabelStore:
         return dataset
 
     def import_dataset(self, dataset: PreferenceDataset, clips: Sequence[dict[str, Any]],
-                       with_answers: bool = True, source: str = "import") -> list[int]:
-        """Adds a dataset's pairs (and, by default, its answers with their annotators and times)."""
+                       with_answers: bool = True, source: str = "import",
+                       meta: dict[str, Any] | None = None) -> list[int]:
+        """Adds a dataset's pairs (and, by default, its answers with their annotators and times)
+        and ``meta`` entries in one transaction: every row is checked first, so a refused
+        dataset adds nothing and a retry does not duplicate pairs."""
         if dataset.pairs is None:
             raise PreferenceDataError("the dataset is empty")
-        ids = self.add_pairs(dataset.pairs, clips, source=source)
+        rows = self._pair_rows(dataset.pairs, clips, source)
+        answers = []
         if with_answers:
-            with self._connect() as db:
-                db.execute("BEGIN IMMEDIATE")
-                for row, pair_id in enumerate(ids):
-                    choice = _choice_of(float(dataset.labels[row]), bool(dataset.skipped[row]))
-                    db.execute("INSERT INTO answers (pair_id, annotator, choice, created) VALUES (?, ?, ?, ?)",
-                               (pair_id, dataset.annotator_of(row), choice, float(dataset.times[row])))
+            for row in range(len(dataset)):
+                annotator = check_annotator(dataset.annotator_of(row))
+                when = float(dataset.times[row])
+                if not math.isfinite(when):
+                    raise PreferenceDataError(f"row {row}: time {when} is not a finite number")
+                answers.append((annotator, _choice_of(float(dataset.labels[row]), bool(dataset.skipped[row])),
+                                when))
+        with self._connect() as db:
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                ids = self._insert_pairs(db, rows, int(dataset.pairs.shape[2]))
+                rows = [(i, *answer) for i, answer in zip(ids, answers, strict=False)]  # none: pairs only
+                db.executemany("INSERT INTO answers (pair_id, annotator, choice, created) VALUES (?, ?, ?, ?)",
+                               rows)
+                for key, value in (meta or {}).items():
+                    db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value)))
                 db.execute("COMMIT")
+            except BaseException:
+                db.execute("ROLLBACK")
+                raise
         return ids
 
 

@@ -163,20 +163,21 @@ class PreferenceDataset:
         except Exception as err:  # noqa: BLE001 - any failure to parse means a bad file
             raise PreferenceDataError(
                 f"preference dataset {str(path)!r} is corrupt or not a dataset ({err})") from err
-        if meta.get("format") != FORMAT:
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
             raise PreferenceDataError(f"{str(path)!r} is not an eps_torchrl preference dataset")
-        if meta["format_version"] > FORMAT_VERSION:
+        version = meta.get("format_version")
+        if isinstance(version, int) and version > FORMAT_VERSION:
             raise PreferenceDataError(
-                f"{str(path)!r} has format version {meta['format_version']}, newer than this "
+                f"{str(path)!r} has format version {version}, newer than this "
                 f"library's {FORMAT_VERSION}; upgrade eps_torchrl")
+        problem = _layout_problem(meta, arrays)
+        if problem:
+            raise PreferenceDataError(f"preference dataset {str(path)!r} is not valid: {problem}")
         out = cls(meta["segment_length"], extra_keys=[_key(n) for n in meta["keys"]])
-        pairs = {}
-        for name in meta["keys"]:
-            pairs[_key(name)] = torch.from_numpy(arrays[f"pairs/{name}"])
         n = arrays["labels"].shape[0]
         td = TensorDict({}, batch_size=[n, 2, meta["segment_length"]])
-        for key, value in pairs.items():
-            td.set(key, value)
+        for name in meta["keys"]:
+            td.set(_key(name), torch.from_numpy(arrays[f"pairs/{name}"]))
         out.pairs = td
         out.labels = torch.from_numpy(arrays["labels"])
         out.skipped = torch.from_numpy(arrays["skipped"])
@@ -198,6 +199,46 @@ class PreferenceDataset:
                 and torch.equal(self.annotator_ids, other.annotator_ids)
                 and torch.equal(self.times, other.times)
                 and all(torch.equal(self.pairs.get(k), other.pairs.get(k)) for k in self.keys))
+
+
+def _layout_problem(meta: dict, arrays: dict[str, np.ndarray]) -> str | None:
+    """What is wrong with a loaded file's metadata and arrays, in a few words; None if nothing."""
+    k, keys, names = meta.get("segment_length"), meta.get("keys"), meta.get("annotators")
+    if not isinstance(meta.get("format_version"), int) or isinstance(meta.get("format_version"), bool):
+        return f"format_version={meta.get('format_version')!r} is not an integer"
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        return f"segment_length={k!r} is not a positive integer"
+    if not isinstance(keys, list) or not keys or not all(isinstance(x, str) for x in keys):
+        return f"keys={keys!r} is not a list of key names"
+    if not isinstance(names, list) or not all(isinstance(x, str) for x in names):
+        return f"annotators={names!r} is not a list of names"
+    for name, kinds in (("labels", "f"), ("skipped", "b"), ("annotator_ids", "iu"), ("times", "f")):
+        if name not in arrays:
+            return f"the array {name!r} is missing"
+        column = arrays[name]
+        if column.ndim != 1 or column.dtype.kind not in kinds:
+            return f"{name} has shape {list(column.shape)} and dtype {column.dtype}, not a 1-d column"
+    n = arrays["labels"].shape[0]
+    if any(arrays[name].shape[0] != n for name in ("skipped", "annotator_ids", "times")):
+        return "labels, skipped, annotator_ids and times differ in length"
+    for name in keys:
+        pair = arrays.get(f"pairs/{name}")
+        if pair is None:
+            return f"the pairs' key {name!r} has no array"
+        if pair.ndim < 3 or tuple(pair.shape[:3]) != (n, 2, k):
+            return f"pairs/{name} has shape {list(pair.shape)}; needed [{n}, 2, {k}, ...]"
+        if pair.dtype.kind not in "fiub":
+            return f"pairs/{name} has dtype {pair.dtype}, not a number"
+    ids = arrays["annotator_ids"]
+    if n and (ids.min() < 0 or ids.max() >= len(names)):
+        return f"annotator_ids run from {ids.min()} to {ids.max()} but there are {len(names)} annotators"
+    labels, skipped = arrays["labels"], arrays["skipped"]
+    answered = labels[~skipped]
+    if not np.isin(answered, (0.0, 0.5, 1.0)).all():
+        return "a label that is not 1, 0 or 0.5 (or skipped)"
+    if not np.isfinite(arrays["times"]).all():
+        return "a time that is not a finite number"
+    return None
 
 
 def stack_pairs(first: TensorDictBase, second: TensorDictBase, keys: Sequence = PAIR_KEYS) -> TensorDict:
