@@ -285,6 +285,70 @@ def test_killed_service_keeps_every_acknowledged_answer(tmp_path: Path) -> None:
         proc.wait()
 
 
+@pytest.mark.slow  # about 1,200 answers through HTTP with a kill -9 in the middle
+def test_eight_labellers_under_load_lose_no_acknowledged_answer_and_no_pair_is_answered_twice(
+        tmp_path: Path) -> None:
+    db = tmp_path / "labels.sqlite"
+    filled_store(db, n=1200)
+
+    def start() -> tuple[subprocess.Popen, str]:
+        proc = subprocess.Popen([sys.executable, "-m", "eps_torchrl.labelling", "serve", "--db", str(db),
+                                 "--port", "0", "--token", "t"], stdout=subprocess.PIPE, text=True)
+        return proc, proc.stdout.readline().split("open ")[1].strip().split("/instructions")[0]
+
+    acknowledged: list[tuple[int, str]] = []
+    conflicts: list[int] = []
+
+    def person(base: str, who: str) -> None:  # asks for a pair, answers it, again, as fast as she can
+        while True:
+            try:
+                status, body = request(f"{base}/api/next?token=t&who={who}")
+                if status != 200 or body["pair"] is None:
+                    return
+                pair_id = body["pair"]["id"]
+                status, _ = request(f"{base}/api/answer?token=t", {"pair_id": pair_id, "who": who,
+                                                                   "choice": "left"})
+            except OSError:
+                return  # the service died mid-request: this answer was never acknowledged
+            if status == 200:
+                acknowledged.append((pair_id, who))
+            elif status == 409:
+                conflicts.append(pair_id)
+
+    def wave(base: str) -> list[threading.Thread]:
+        people = [threading.Thread(target=person, args=(base, f"p{i}")) for i in range(8)]
+        for t in people:
+            t.start()
+        return people
+
+    proc, base = start()
+    people = wave(base)
+    while len(acknowledged) < 500:
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)
+    for t in people:
+        t.join()
+    proc.wait()
+    before_kill = len(acknowledged)
+    proc, base = start()  # the same database; the same eight people carry on
+    try:
+        for t in wave(base):
+            t.join()
+    finally:
+        proc.kill()
+        proc.wait()
+    stored = LabelStore(db).answers()
+    assert len(acknowledged) >= 1000 and before_kill >= 500
+    assert set(acknowledged) <= {(a.pair_id, a.annotator) for a in stored}  # nothing acknowledged lost
+    per_pair: dict[int, int] = {}
+    for a in stored:
+        per_pair[a.pair_id] = per_pair.get(a.pair_id, 0) + 1
+    assert max(per_pair.values()) == 1 and len(stored) <= 1200  # answers_per_pair=1 held under load
+    print(f"\nlabelling load: 8 people, {len(acknowledged)} acknowledged answers ({before_kill} before the "
+          f"kill -9), {len(stored)} stored, {len(conflicts)} refused as taken, at most "
+          f"{max(per_pair.values())} answer a pair")
+
+
 # ---------------------------------------------------------------------- in the loop
 @pytest.mark.parametrize("kind", ["web", pytest.param("web_async", marks=pytest.mark.slow)])  # async: slow
 def test_human_web_trains_on_answers_given_through_the_service(tmp_path: Path, kind: str) -> None:
