@@ -63,7 +63,7 @@ def finish(recipe: str, run_dir: Path) -> None:
 
 def outcome(run_dir: Path) -> tuple[dict, dict[str, torch.Tensor]]:
     result = {k: v for k, v in json.loads((run_dir / "eval.json").read_text()).items() if k not in VOLATILE}
-    actor = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=False)["actor"]
+    actor = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=False)["updater"]["loss"]
     return result, actor
 
 

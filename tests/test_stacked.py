@@ -163,8 +163,8 @@ def test_a_group_of_one_is_the_run_alone(tmp_path: Path, kind: tuple[str, ...]) 
     (member,) = group.finish()
     assert member["stacked_group"]["members"] == 1
     assert member["updates"] == alone["updates"]
-    for key in ("return_mean", "explicability", "preference_accuracy"):
-        assert member[key] == pytest.approx(alone[key], rel=1e-4), key
+    for key in ("return_mean", "explicability", "preference_accuracy"):  # oracle: no accuracy (None)
+        assert member[key] == (None if alone[key] is None else pytest.approx(alone[key], rel=1e-4)), key
     a, b = actor_weights(tmp_path / "alone"), actor_weights(tmp_path / "member")
     for k in a:  # TorchRL's layers against the stacked bmm: to float rounding (ROUNDING above)
         torch.testing.assert_close(b[k], a[k], rtol=1e-4, atol=1e-6, msg=k)

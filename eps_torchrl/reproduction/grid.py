@@ -8,9 +8,14 @@ and DRLHP; EPS compares with SAC and the human-expected policy) wait for them.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import json
+import shlex
+import signal
 import subprocess
 import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -198,9 +203,25 @@ def _results(task: Task, root: Path) -> dict[str, dict[str, Any]]:
     return {r.name: json.loads((root / r.name / "eval.json").read_text()) for r in task.runs}
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGKILL it when its parent dies (Linux ``PR_SET_PDEATHSIG``).
+
+    A grid process or Ray worker killed mid-run must not leave its run training on as an
+    orphan beside the retry that resumes the same folder. Hand-written: neither subprocess
+    nor Ray offers it; elsewhere than Linux it is a no-op."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        pass
+
+
 def _call(cmd: list[str], log_path: Path, name: str) -> None:
     with log_path.open("a") as log:
-        proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT)  # run dirs are absolute
+        log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {shlex.join(cmd)}\n")  # one line per attempt
+        log.flush()
+        proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT,  # run dirs are absolute
+                              preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
     if proc.returncode != 0:
         raise RuntimeError(f"{name} failed (exit {proc.returncode}); see {log_path}")
 
@@ -242,7 +263,9 @@ def run_on_ray(runs: Sequence[Run], root: Path, address: str | None = None, num_
              log_to_driver=False, ignore_reinit_error=True)
     capacity = max(1, int(ray.cluster_resources().get("CPU", 1)))
 
-    @ray.remote(num_cpus=1)
+    # A task whose worker or node dies is retried on another (Ray's system-failure retries); it
+    # resumes its runs from their checkpoints, and its killed run died with its worker.
+    @ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)
     def remote(task: Task) -> dict[str, dict[str, Any]]:
         return execute_task(task, root, logger, bf16)
 
