@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from eps_torchrl.envs.layout import GOAL, PIT, WALL, Layout  # noqa: E402
 from eps_torchrl.envs.motion import MotionModel, TerrainMotion  # noqa: E402
+from eps_torchrl.utils.atomic import atomic_write  # noqa: E402
 
 TERRAIN_COLOURS = {"ice": "#9fd3f0", "sand": "#f2dc8d"}
 KIND_COLOURS = {WALL: "#4a4a4a", PIT: "#8b5a2b", GOAL: "#3cb043"}
@@ -58,6 +60,14 @@ def draw_domain(layout: Layout, ax: Axes) -> Axes:
     return ax
 
 
+def save_figure(fig: matplotlib.figure.Figure, path: str | Path) -> Path:
+    """Writes ``fig`` as a PNG atomically (a kill mid-write leaves the previous picture) and closes it."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    return atomic_write(path, lambda f: f.write(buffer.getvalue()))
+
+
 def draw_paths(
     ax: Axes, paths: Sequence[torch.Tensor], colour: str = "tab:red", alpha: float = 0.6,
     label: str | None = None,
@@ -80,11 +90,7 @@ def save_paths_figure(
     draw_paths(ax, paths, colour=colour)
     ax.set_title(title or layout.name)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def motion_grids(motion: MotionModel, layout: Layout, per_cell: int = 8) -> tuple[torch.Tensor, torch.Tensor]:
@@ -134,8 +140,4 @@ def save_domain_overview(layouts: Sequence[Layout], beliefs: Sequence[MotionMode
             ax.set_ylim(0, layout.size)
             ax.set_aspect("equal")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)

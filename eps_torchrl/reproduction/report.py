@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from eps_torchrl.envs.domains import load_layout  # noqa: E402
 from eps_torchrl.evaluation.measures import curve_return, explicability, pit_clearance  # noqa: E402
-from eps_torchrl.evaluation.plots import draw_domain, draw_paths  # noqa: E402
+from eps_torchrl.evaluation.plots import draw_domain, draw_paths, save_figure  # noqa: E402
 from eps_torchrl.evaluation.rollouts import episode_paths, load_trajectories  # noqa: E402
 from eps_torchrl.humans import make_human  # noqa: E402
 from eps_torchrl.reproduction.claims import claims, claims_markdown, oracle_gaps  # noqa: E402
@@ -250,8 +250,7 @@ def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0,
                 ax.set_title(r.method + ("" if r.lam is None else f" λ={r.lam:g}"), fontsize=9)
             fig.tight_layout()
             written.append(out / f"behaviours_{domain}.png")
-            fig.savefig(written[-1])
-            plt.close(fig)
+            save_figure(fig, written[-1])
         sweep = sorted((r for r in mine if r.method == "eps"), key=lambda r: r.lam)
         if len(sweep) > 1:  # appendix Figure 3
             fig, ax = plt.subplots(figsize=(4, 4))
@@ -265,8 +264,7 @@ def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0,
             ax.set_title(f"EPS on {domain.upper()} as λ grows")
             fig.tight_layout()
             written.append(out / f"lambda_sweep_{domain}.png")
-            fig.savefig(written[-1])
-            plt.close(fig)
+            save_figure(fig, written[-1])
         curves = {m: [r for r in runs if r.domain == domain and r.method == m and r.lam in (None, 1.0)
                       and (at(r) / "learning_curve.json").is_file()] for m in ("sac", "eps", "eps_unbiased")}
         curves = {m: found for m, found in curves.items() if found}
@@ -284,6 +282,5 @@ def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0,
             ax.legend()
             fig.tight_layout()
             written.append(out / f"learning_curves_{domain}.png")
-            fig.savefig(written[-1])
-            plt.close(fig)
+            save_figure(fig, written[-1])
     return written

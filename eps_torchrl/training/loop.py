@@ -39,6 +39,7 @@ from eps_torchrl.training.collector_state import collector_state, restore_collec
 from eps_torchrl.training.loggers import wandb_run_id
 from eps_torchrl.training.sac_update import METRIC_NAMES, SACUpdater
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
+from eps_torchrl.utils.atomic import atomic_write
 
 # Keys that say how a run computes, not what it trains: a checkpoint resumes under another value
 # (the two SAC updaters are the same losses, and sac.bf16 and preferences.bf16 the same losses at
@@ -83,9 +84,9 @@ class Evaluator:
         return episode_metrics(data, self.failure_key), data
 
     def write_history(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps(self.history, indent=1))
-        return path
+        """Writes the learning curve atomically (a kill leaves the previous file whole)."""
+        text = json.dumps(self.history, indent=1).encode()
+        return atomic_write(path, lambda f: f.write(text))
 
 
 class MetricLog:
