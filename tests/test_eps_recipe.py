@@ -148,7 +148,8 @@ def test_the_stored_u_follows_u_hat_and_an_older_buffer_gets_it_on_resume(tmp_pa
     del state["buffer"]["_storage"]["_storage"][SURROGATE]
     older = tmp_path / "older.pt"
     torch.save(state, older)
-    eps.train_eps(config(tmp_path / "run", "frames=400", once, f"resume={older}"))
+    # a checkpoint from outside the folder replaces the run there: it needs overwrite=true
+    eps.train_eps(config(tmp_path / "run", "frames=400", once, f"resume={older}", "overwrite=true"))
     torch.testing.assert_close(*stored_and_expected(torch.load(path, weights_only=False)))
 
 

@@ -35,7 +35,7 @@ def test_a_folder_holding_a_run_is_refused_in_one_line(tmp_path: Path) -> None:
     run = finished_run(tmp_path / "run")
     before = listing(run)
     with pytest.raises(RunFolderError) as refused:
-        claim_run_dir(run, resume=False, overwrite=False)
+        claim_run_dir(run, resume=None, overwrite=False)
     message = str(refused.value)
     assert message.startswith(f"run_dir={run} already holds a run (eval.json, checkpoints/last.pt)")
     assert f"resume={run}/checkpoints/last.pt" in message and "overwrite=true" in message
@@ -46,14 +46,18 @@ def test_a_stopped_run_is_refused_too_and_resuming_it_is_allowed(tmp_path: Path)
     run = finished_run(tmp_path / "run")
     (run / "eval.json").unlink()  # stopped before it finished: only its checkpoint
     with pytest.raises(RunFolderError, match=r"already holds a run \(checkpoints/last\.pt\)"):
-        claim_run_dir(run, resume=False, overwrite=False)
+        claim_run_dir(run, resume=None, overwrite=False)
     before = listing(run)
-    assert claim_run_dir(run, resume=True, overwrite=False) == run and listing(run) == before
+    own = run / "checkpoints" / "last.pt"
+    assert claim_run_dir(run, resume=own, overwrite=False) == run and listing(run) == before
+    other = finished_run(tmp_path / "other") / "checkpoints" / "last.pt"
+    with pytest.raises(RunFolderError, match="already holds a run"):  # another run's checkpoint: a fork
+        claim_run_dir(run, resume=other, overwrite=False)
 
 
 def test_overwrite_removes_the_old_run_and_nothing_else(tmp_path: Path) -> None:
     run = finished_run(tmp_path / "run")
-    claim_run_dir(run, resume=False, overwrite=True)
+    claim_run_dir(run, resume=None, overwrite=True)
     assert sorted(p.name for p in run.iterdir()) == ["my_notes.txt"]
 
 
@@ -61,14 +65,14 @@ def test_overwrite_never_deletes_peoples_answers(tmp_path: Path) -> None:
     run = finished_run(tmp_path / "run")
     (run / "labels.sqlite").write_bytes(b"answers")
     with pytest.raises(RunFolderError, match=r"holds people's answers \(labels\.sqlite\)"):
-        claim_run_dir(run, resume=False, overwrite=True)
+        claim_run_dir(run, resume=None, overwrite=True)
     assert (run / "eval.json").is_file() and (run / "labels.sqlite").read_bytes() == b"answers"
 
 
 @pytest.mark.parametrize("bad", ["", "  "])
 def test_an_empty_run_dir_is_refused(bad: str) -> None:
     with pytest.raises(RunFolderError, match=r"run_dir='' is not allowed; allowed: a folder path"):
-        claim_run_dir(bad, resume=False, overwrite=False)
+        claim_run_dir(bad, resume=None, overwrite=False)
 
 
 def test_a_run_dir_that_cannot_be_written_is_refused_in_one_line(tmp_path: Path,
@@ -76,16 +80,16 @@ def test_a_run_dir_that_cannot_be_written_is_refused_in_one_line(tmp_path: Path,
     afile = tmp_path / "a_file"
     afile.write_text("")
     with pytest.raises(RunFolderError, match=r"is a file; allowed: a folder"):
-        claim_run_dir(afile, resume=False, overwrite=False)
+        claim_run_dir(afile, resume=None, overwrite=False)
     with pytest.raises(RunFolderError, match=r"cannot be written \(Not a directory\); allowed: a folder you"):
-        claim_run_dir(afile / "run", resume=False, overwrite=False)
+        claim_run_dir(afile / "run", resume=None, overwrite=False)
 
     def read_only(*args, **kwargs):  # what a read-only folder gives (root may write anywhere)
         raise PermissionError(13, "Permission denied")
 
     monkeypatch.setattr(tempfile, "TemporaryFile", read_only)
     with pytest.raises(RunFolderError, match=r"cannot be written \(Permission denied\)"):
-        claim_run_dir(tmp_path / "ro", resume=False, overwrite=False)
+        claim_run_dir(tmp_path / "ro", resume=None, overwrite=False)
 
 
 def test_temporaries_of_killed_atomic_writes_are_removed_and_nothing_else(tmp_path: Path) -> None:

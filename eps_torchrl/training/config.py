@@ -91,7 +91,8 @@ class RecipeConfig:
     keep_freed_memory: bool = True
     run_dir: str = MISSING  # where the run writes eval.json, figures, checkpoints and logs
     resume: Any = None  # path to a checkpoint (e.g. RUN/checkpoints/last.pt)
-    # a new run (no resume) into a run_dir that holds a run replaces it (else it is refused)
+    # a run into a run_dir that holds a run replaces it (else it is refused), unless it resumes
+    # that folder's own checkpoint
     overwrite: bool = False
     checkpoint_every: int = 5000  # frames between checkpoints (checkpoints/last.pt, written atomically)
     logger: LoggerConfig = field(default_factory=LoggerConfig)

@@ -95,7 +95,8 @@ def prepare_run(cfg: DictConfig, schema: type | None = None) -> RunSetup:
     domain = validate(cfg, schema)
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
     # nothing is written before here: a refused config or checkpoint leaves the folder as it was
-    run_dir = claim_run_dir(cfg.run_dir, resume=checkpoint is not None, overwrite=cfg.overwrite)
+    run_dir = claim_run_dir(cfg.run_dir, resume=cfg.resume if checkpoint is not None else None,
+                            overwrite=cfg.overwrite)
     config = OmegaConf.to_container(cfg, resolve=True)
     write_config(run_dir, config)
     torch.set_num_threads(cfg.threads or usable_cores())

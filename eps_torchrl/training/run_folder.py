@@ -34,9 +34,10 @@ class RunFolderError(ConfigError):
     """A run folder that cannot be used as asked (one line: what is there, and what is allowed)."""
 
 
-def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool) -> Path:
-    """Makes ``run_dir`` this run's: refuses another run's folder unless resuming or overwriting,
-    clears the old outputs on ``overwrite``, removes stale temporaries; returns the folder."""
+def claim_run_dir(run_dir: str | Path, *, resume: str | Path | None, overwrite: bool) -> Path:
+    """Makes ``run_dir`` this run's: refuses a folder holding a run unless ``resume`` is a
+    checkpoint inside it or ``overwrite`` is set, clears the old outputs on ``overwrite``,
+    removes stale temporaries; returns the folder."""
     text = str(run_dir).strip()
     if not text:
         raise RunFolderError("run_dir='' is not allowed; allowed: a folder path (where the run writes)")
@@ -44,7 +45,9 @@ def claim_run_dir(run_dir: str | Path, *, resume: bool, overwrite: bool) -> Path
     if folder.exists() and not folder.is_dir():
         raise RunFolderError(f"run_dir={text} is a file; allowed: a folder (existing or new)")
     held = [name for name in HOLDS_A_RUN if (folder / name).is_file()]
-    if held and not resume:
+    # resuming this folder's own run continues it; a checkpoint from elsewhere would replace it
+    its_own = resume is not None and Path(resume).resolve().is_relative_to(folder.resolve())
+    if held and not its_own:
         if not overwrite:
             last = folder / "checkpoints" / "last.pt"
             raise RunFolderError(
