@@ -7,6 +7,7 @@ each method's drives on the test road and mark them 1-10 (here: synthetic raters
 
 from __future__ import annotations
 
+import io
 import os
 import tempfile
 from pathlib import Path
@@ -19,6 +20,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from eps_torchrl.envs.highway.domain import DrivingDomain
 from eps_torchrl.evaluation.rollouts import MASK
+from eps_torchrl.utils.atomic import atomic_write
 
 
 def split_episodes(episodes: TensorDictBase) -> list[TensorDictBase]:
@@ -60,11 +62,11 @@ def save_gif(frames: list[np.ndarray], path: str | Path, fps: int = 4) -> Path:
     """Writes the frames as a looping GIF (Pillow, which matplotlib already needs)."""
     from PIL import Image
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(f) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
-    return path
+    buffer = io.BytesIO()
+    images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps),
+                   loop=0)
+    return atomic_write(path, lambda f: f.write(buffer.getvalue()))  # a kill leaves no half GIF
 
 
 def log_video(logger, name: str, gif: str | Path, step: int = 0) -> bool:
