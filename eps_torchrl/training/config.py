@@ -33,6 +33,8 @@ class LoggerConfig:
     backend: str = "wandb"  # wandb | csv | none
     mode: str = "offline"  # W&B only: offline | online | disabled
     project: str = "eps_torchrl"  # the W&B project
+    group: Any = None  # W&B group (the comparison a run belongs to); null: the domain's name
+    tags: list = field(default_factory=list)  # W&B tags beside the automatic human/oracle/world ones
 
 
 @dataclass

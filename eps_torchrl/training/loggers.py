@@ -20,12 +20,16 @@ def make_logger(
     mode: str = "offline",
     config: dict | None = None,
     run_id: str | None = None,
+    group: str | None = None,
+    job_type: str | None = None,
+    tags: list[str] | None = None,
 ) -> Logger | None:
     """A logger writing under ``run_dir``; ``None`` for ``backend="none"``.
 
     W&B runs offline unless ``mode="online"`` (no network or account needed; sync later
     with ``wandb sync run_dir/wandb/offline-run-*``). ``run_id`` lets a resumed run append
-    to the same W&B run.
+    to the same W&B run. ``group``, ``job_type`` and ``tags`` are the W&B run's identity, by
+    which the UI groups and filters runs (:func:`run_identity`).
     """
     if backend not in BACKENDS:
         raise ValueError(f"logger.backend={backend!r} is not allowed; allowed: {list(BACKENDS)}")
@@ -41,8 +45,37 @@ def make_logger(
     # W&B run; by default a second wandb.init finishes the first.
     logger = WandbLogger(exp_name=exp_name, save_dir=str(run_dir), project=project, mode=mode,
                          id=run_id, resume="allow" if run_id else None, config=config,
-                         log_env_packages=False, reinit="create_new")
+                         log_env_packages=False, reinit="create_new", group=group, job_type=job_type,
+                         tags=list(tags or []))
     return logger
+
+
+def flat_config(config: dict, prefix: str = "") -> dict:
+    """A nested config as dotted keys (``preferences.queries``), the form W&B filters and groups by."""
+    out = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and value:
+            out.update(flat_config(value, f"{name}."))
+        else:
+            out[name] = value
+    return out
+
+
+def run_identity(config: dict, domain: str) -> dict:
+    """A run's W&B identity from its resolved config: the flat config (``domain`` as its name,
+    the layout under ``domain_spec.*``), ``group`` (``logger.group``, else the domain),
+    ``job_type`` (the method) and ``tags`` (the human, the oracle, the world, ``logger.tags``)."""
+    logger = config.get("logger") or {}
+    flat = flat_config({k: v for k, v in config.items() if k != "domain"})
+    flat.update(flat_config({"domain_spec": config.get("domain") or {}}), domain=domain)
+    human = config.get("human") or {}
+    tags = [f"human={human['kind']}"] if human.get("kind") else []
+    tags += ["oracle"] if config.get("oracle") else []
+    tags += [f"world={config['world']}"] if config.get("world", "agent") != "agent" else []
+    tags += [str(t) for t in logger.get("tags") or []]
+    return {"config": flat, "group": logger.get("group") or domain, "job_type": config.get("method"),
+            "tags": tags}
 
 
 def wandb_run_id(logger: Logger | None) -> str | None:

@@ -30,7 +30,7 @@ from eps_torchrl.envs.layout import LayoutError
 from eps_torchrl.evaluation.rollouts import episode_metrics, load_trajectories, run_episodes
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, resolved_updater, validate
-from eps_torchrl.training.loggers import make_logger
+from eps_torchrl.training.loggers import make_logger, run_identity
 from eps_torchrl.training.loop import Evaluator, LoopSettings, Run
 from eps_torchrl.training.run_folder import RunFolderError, claim_run_dir, write_config
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
@@ -103,10 +103,12 @@ def prepare_run(cfg: DictConfig, schema: type | None = None) -> RunSetup:
     if cfg.keep_freed_memory:
         keep_freed_memory()
     seed_everything(cfg.seed)
+    identity = run_identity(config, domain.name)
     logger = make_logger(
         cfg.logger.backend, run_dir, exp_name=f"{cfg.method}-{domain.name}-seed{cfg.seed}",
-        project=cfg.logger.project, mode=cfg.logger.mode, config=config,
-        run_id=checkpoint.get("logger_id") if checkpoint else None,
+        project=cfg.logger.project, mode=cfg.logger.mode, config=identity["config"],
+        run_id=checkpoint.get("logger_id") if checkpoint else None, group=identity["group"],
+        job_type=identity["job_type"], tags=identity["tags"],
     )
     return RunSetup(domain=domain, run_dir=run_dir, logger=logger, checkpoint=checkpoint, config=config)
 
