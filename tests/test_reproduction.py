@@ -59,6 +59,14 @@ def test_eps_overrides_reach_the_eps_runs_only() -> None:
     assert in_bf16 == {"drlhp", "eps", "eps_unbiased"}
 
 
+def test_each_grid_run_joins_the_w_and_b_group_of_its_grid_and_domain(tmp_path: Path) -> None:
+    from eps_torchrl.reproduction.grid import command
+
+    root = tmp_path / "reproduce" / "runs"
+    for run in plan(["sac", "eps"], ["d1", "d3"], [1.0], [0], root=root):
+        assert f"logger.group=reproduce-{run.domain}" in command(run, root / run.name, "wandb")
+
+
 def test_spearman_matches_known_values() -> None:
     assert spearman([0, 1, 2, 3], [10, 20, 30, 40]) == pytest.approx(1.0)
     assert spearman([0, 1, 2, 3], [4, 3, 2, 1]) == pytest.approx(-1.0)

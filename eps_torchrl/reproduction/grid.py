@@ -102,10 +102,15 @@ RECIPES = {"sac": "sac", "expected": "sac", "drlhp": "drlhp", "eps": "eps_sac", 
            "eps_unbiased": "eps_sac", "policy_shaping": "policy_shaping"}
 
 
+def wandb_group(run: Run, run_dir: Path) -> str:
+    """The W&B group of a grid run: the grid's folder name and the domain (``reproduce-d1``)."""
+    return f"{run_dir.parent.parent.name or 'grid'}-{run.domain}"
+
+
 def command(run: Run, run_dir: Path, logger: str = "csv") -> list[str]:
     """The recipe call of ``run`` (with ``resume=`` when a checkpoint of it exists)."""
     cmd = [sys.executable, str(recipe_dir() / f"{RECIPES[run.method]}.py"), *run.overrides,
-           f"run_dir={run_dir}", f"logger={logger}"]
+           f"run_dir={run_dir}", f"logger={logger}", f"logger.group={wandb_group(run, run_dir)}"]
     last = run_dir / "checkpoints" / "last.pt"
     if last.is_file() and run.method != "policy_shaping":
         cmd.append(f"resume={last}")
@@ -194,7 +199,8 @@ def execute_task(task: Task, root: Path, logger: str = "csv", bf16: str = "off")
             if any(" " in o for o in r.overrides):
                 raise ValueError(f"{r.name}: an override holds a space ({list(r.overrides)}); "
                                  "stacked members take space-separated overrides")
-            cmd += ["--member", " ".join([*r.overrides, f"run_dir={root / r.name}", f"logger={logger}"])]
+            cmd += ["--member", " ".join([*r.overrides, f"run_dir={root / r.name}", f"logger={logger}",
+                                          f"logger.group={wandb_group(r, root / r.name)}"])]
         _call([*cmd, "--bf16", bf16] if bf16 != "off" else cmd, root / f"{task.name}.log", task.name)
     return _results(task, root)
 
