@@ -156,6 +156,18 @@ class LabelStore:
         finally:
             db.close()
 
+    @contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction (``BEGIN IMMEDIATE``): committed at the end, rolled back on error."""
+        with self._connect() as db:
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                yield db
+            except BaseException:
+                db.execute("ROLLBACK")
+                raise
+            db.execute("COMMIT")
+
     # ------------------------------------------------------------------ metadata
     def set_meta(self, key: str, value: Any) -> None:
         with self._connect() as db:
@@ -171,15 +183,8 @@ class LabelStore:
                   source: str = "recipe") -> list[int]:
         """Stores pairs ``[n, 2, k]`` with one clip description per pair; returns their ids."""
         rows = self._pair_rows(pairs, clips, source)
-        with self._connect() as db:
-            db.execute("BEGIN IMMEDIATE")
-            try:
-                ids = self._insert_pairs(db, rows, int(pairs.shape[2]))
-                db.execute("COMMIT")
-            except BaseException:
-                db.execute("ROLLBACK")
-                raise
-        return ids
+        with self._transaction() as db:
+            return self._insert_pairs(db, rows, int(pairs.shape[2]))
 
     def _pair_rows(self, pairs: TensorDictBase, clips: Sequence[dict[str, Any]], source: str) -> list[tuple]:
         """The rows of ``pairs`` for the pairs table, after checking them against the database."""
@@ -221,29 +226,23 @@ class LabelStore:
         oldest she has not answered whose answers and others' live leases leave room."""
         annotator = check_annotator(annotator)
         now = time.time()
-        with self._connect() as db:
-            db.execute("BEGIN IMMEDIATE")
-            try:
-                db.execute("DELETE FROM leases WHERE expires <= ?", (now,))
-                db.execute("""DELETE FROM leases WHERE pair_id IN (SELECT pair_id FROM answers
-                              GROUP BY pair_id HAVING COUNT(*) >= ?)""", (self.answers_per_pair,))
+        with self._transaction() as db:
+            db.execute("DELETE FROM leases WHERE expires <= ?", (now,))
+            db.execute("""DELETE FROM leases WHERE pair_id IN (SELECT pair_id FROM answers
+                          GROUP BY pair_id HAVING COUNT(*) >= ?)""", (self.answers_per_pair,))
+            row = db.execute(
+                """SELECT p.id, p.clips FROM leases l JOIN pairs p ON p.id = l.pair_id
+                   WHERE l.annotator = ? ORDER BY p.id LIMIT 1""", (annotator,)).fetchone()
+            if row is None:
                 row = db.execute(
-                    """SELECT p.id, p.clips FROM leases l JOIN pairs p ON p.id = l.pair_id
-                       WHERE l.annotator = ? ORDER BY p.id LIMIT 1""", (annotator,)).fetchone()
-                if row is None:
-                    row = db.execute(
-                        """SELECT p.id, p.clips FROM pairs p
-                           WHERE NOT EXISTS (SELECT 1 FROM answers a WHERE a.pair_id = p.id AND a.annotator = ?)
-                             AND (SELECT COUNT(*) FROM answers a WHERE a.pair_id = p.id)
-                               + (SELECT COUNT(*) FROM leases l WHERE l.pair_id = p.id) < ?
-                           ORDER BY p.id LIMIT 1""", (annotator, self.answers_per_pair)).fetchone()
-                if row is not None:
-                    db.execute("INSERT OR REPLACE INTO leases VALUES (?, ?, ?)",
-                               (row[0], annotator, now + self.lease_s))
-                db.execute("COMMIT")
-            except BaseException:
-                db.execute("ROLLBACK")
-                raise
+                    """SELECT p.id, p.clips FROM pairs p
+                       WHERE NOT EXISTS (SELECT 1 FROM answers a WHERE a.pair_id = p.id AND a.annotator = ?)
+                         AND (SELECT COUNT(*) FROM answers a WHERE a.pair_id = p.id)
+                           + (SELECT COUNT(*) FROM leases l WHERE l.pair_id = p.id) < ?
+                       ORDER BY p.id LIMIT 1""", (annotator, self.answers_per_pair)).fetchone()
+            if row is not None:
+                db.execute("INSERT OR REPLACE INTO leases VALUES (?, ?, ?)",
+                           (row[0], annotator, now + self.lease_s))
         if row is None:
             return None
         return {"id": row[0], **json.loads(row[1])}
@@ -271,28 +270,22 @@ class LabelStore:
             raise LabelError(f"pair_id={str(pair_id)[:40]!r} is not allowed; allowed: a positive integer "
                              "pair id")
         now = time.time()
-        with self._connect() as db:
-            db.execute("BEGIN IMMEDIATE")
+        with self._transaction() as db:
+            if db.execute("SELECT 1 FROM pairs WHERE id=?", (pair_id,)).fetchone() is None:
+                raise LabelError(f"pair {pair_id} does not exist", status=404)
+            given = db.execute("SELECT COUNT(*) FROM answers WHERE pair_id=? AND annotator<>?",
+                               (pair_id, annotator)).fetchone()[0]
+            if given >= self.answers_per_pair:
+                raise LabelError(f"pair {pair_id} already has its {self.answers_per_pair} answer(s); "
+                                 "ask /api/next for another", status=409)
+            db.execute("DELETE FROM leases WHERE pair_id=? AND annotator=?", (pair_id, annotator))
             try:
-                if db.execute("SELECT 1 FROM pairs WHERE id=?", (pair_id,)).fetchone() is None:
-                    raise LabelError(f"pair {pair_id} does not exist", status=404)
-                given = db.execute("SELECT COUNT(*) FROM answers WHERE pair_id=? AND annotator<>?",
-                                   (pair_id, annotator)).fetchone()[0]
-                if given >= self.answers_per_pair:
-                    raise LabelError(f"pair {pair_id} already has its {self.answers_per_pair} answer(s); "
-                                     "ask /api/next for another", status=409)
-                db.execute("DELETE FROM leases WHERE pair_id=? AND annotator=?", (pair_id, annotator))
-                try:
-                    cur = db.execute(
-                        "INSERT INTO answers (pair_id, annotator, choice, created) VALUES (?, ?, ?, ?)",
-                        (pair_id, annotator, choice, now))
-                except sqlite3.IntegrityError as err:
-                    raise LabelError(f"{annotator!r} has already answered pair {pair_id}",
-                                     status=409) from err
-                db.execute("COMMIT")
-            except BaseException:
-                db.execute("ROLLBACK")
-                raise
+                cur = db.execute(
+                    "INSERT INTO answers (pair_id, annotator, choice, created) VALUES (?, ?, ?, ?)",
+                    (pair_id, annotator, choice, now))
+            except sqlite3.IntegrityError as err:
+                raise LabelError(f"{annotator!r} has already answered pair {pair_id}",
+                                 status=409) from err
         return Answer(int(cur.lastrowid), pair_id, annotator, choice, now)
 
     def answers(self, after: int = 0, pair_ids: Sequence[int] | None = None) -> list[Answer]:
@@ -332,19 +325,12 @@ class LabelStore:
                     raise PreferenceDataError(f"row {row}: time {when} is not a finite number")
                 answers.append((annotator, _choice_of(float(dataset.labels[row]), bool(dataset.skipped[row])),
                                 when))
-        with self._connect() as db:
-            db.execute("BEGIN IMMEDIATE")
-            try:
-                ids = self._insert_pairs(db, rows, int(dataset.pairs.shape[2]))
-                rows = [(i, *answer) for i, answer in zip(ids, answers, strict=False)]  # none: pairs only
-                db.executemany("INSERT INTO answers (pair_id, annotator, choice, created) VALUES (?, ?, ?, ?)",
-                               rows)
-                for key, value in (meta or {}).items():
-                    db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value)))
-                db.execute("COMMIT")
-            except BaseException:
-                db.execute("ROLLBACK")
-                raise
+        with self._transaction() as db:
+            ids = self._insert_pairs(db, rows, int(dataset.pairs.shape[2]))
+            db.executemany("INSERT INTO answers (pair_id, annotator, choice, created) VALUES (?, ?, ?, ?)",
+                           [(i, *answer) for i, answer in zip(ids, answers, strict=False)])  # none: pairs only
+            for key, value in (meta or {}).items():
+                db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value)))
         return ids
 
 

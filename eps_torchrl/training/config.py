@@ -315,8 +315,6 @@ def validate(cfg: DictConfig, schema: type | None = None) -> Domain:
         value = OmegaConf.select(cfg, key)
         if not 0 <= value < 2**32:
             raise ConfigError(f"{key}={value} is not allowed; allowed: an integer in [0, 2**32 - 1]")
-    if not str(cfg.run_dir).strip():
-        raise ConfigError("run_dir='' is not allowed; allowed: a folder path (where the run writes)")
     _positive("frames", cfg.frames)
     _positive("collect.num_envs", cfg.collect.num_envs)
     _positive("collect.frames_per_batch", cfg.collect.frames_per_batch)

@@ -32,7 +32,7 @@ from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, resolved_updater, validate
 from eps_torchrl.training.loggers import make_logger, run_identity
 from eps_torchrl.training.loop import Evaluator, LoopSettings, Run
-from eps_torchrl.training.run_folder import RunFolderError, claim_run_dir, write_config
+from eps_torchrl.training.run_folder import claim_run_dir, write_config
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
 from eps_torchrl.utils.atomic import AtomicWriteError, atomic_write
 from eps_torchrl.utils.cpu import resolve_bf16, usable_cores
@@ -224,7 +224,7 @@ def run_cli(train: Callable[[DictConfig], dict[str, Any]], cfg: DictConfig,
     ``error: ...`` (one line naming the value and what is allowed) and exits with status 2."""
     try:
         result = train(cfg)
-    except (ConfigError, LayoutError, CheckpointError, RunFolderError) as err:
+    except (ConfigError, LayoutError, CheckpointError) as err:  # RunFolderError is a ConfigError
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
     except AtomicWriteError as err:  # a full disk: the last checkpoint is whole, so resume= works
