@@ -23,7 +23,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from eps_torchrl.evaluation.measures import comparisons, explicability
+from eps_torchrl.evaluation.measures import her_measures
 from eps_torchrl.preferences import (
     PreferenceLearner,
     QuerySchedule,
@@ -41,13 +41,16 @@ from eps_torchrl.training.factories import (
     make_sac_updater,
 )
 from eps_torchrl.training.loop import MetricLog, Run
+from eps_torchrl.training.media import QueryRoundTable
 from eps_torchrl.training.preference_outputs import (
     ORACLE_DRAWS,
     PREFERENCE_RESUME_KEYS,
+    fresh_labeler,
     human_settings,
     preference_results,
     summary_line,
 )
+from eps_torchrl.training.progress import evaluation_hooks
 from eps_torchrl.training.run import (
     BuiltRun,
     cli_main,
@@ -78,6 +81,9 @@ def build(cfg: DictConfig) -> BuiltRun:
 
     # Her, as the measures see her; and u^_H: learned (the model owns T^_A and u^_H) or exact.
     her = domain.human(human["measured_kind"], cfg.seed, belief=human["belief"], **human["settings"])
+    # What she makes of episodes, at every evaluation and the last: her S_H (explicability), and
+    # the win rate against compare.sac_run's episodes where one is given.
+    measure = her_measures(her, cfg.compare.sac_run, cfg.compare.expected_run)
     fit_bf16 = resolve_bf16(p.bf16)
     warn_if_bf16_is_slow(fit_bf16)
     if cfg.oracle:  # the exact u_H: nothing to learn; computed once per transition, so many draws
@@ -106,21 +112,24 @@ def build(cfg: DictConfig) -> BuiltRun:
         fitter=RewardFitter(epochs=p.reward_epochs, lr=p.reward_lr, bf16=fit_bf16) if model else None,
         schedule=QuerySchedule(queries=p.queries, pairs_per_query=p.pairs_per_query, candidates=p.candidates,
                                query_every=p.query_every, start_after=p.start_after,
-                               normalizer_samples=p.normalizer_samples))
+                               normalizer_samples=p.normalizer_samples),
+        on_round=[QueryRoundTable(setup.logger, picture=domain.pair_picture)])  # a sample of each round, to W&B
 
-    # The collector, and the run: what the loop steps and the checkpoint holds.
+    # The collector, and the run: what the loop steps and the checkpoint holds. Each evaluation
+    # also measures her S_H, the learner's state (lam, answers, u^_H statistics, held-out
+    # accuracy) and, with W&B, logs the path figure.
     collector = make_collector(env, policy, cfg.collect.frames_per_batch, cfg.collect.init_random_frames,
                                cfg.device)
     run = Run(collector=collector, buffer=buffer, updater=updater, policy=policy,
               evaluator=make_evaluator(domain, cfg.eval.episodes, cfg.eval.seed, cfg.device),
               settings=loop_settings(cfg), run_dir=setup.run_dir, log=MetricLog(setup.logger),
-              preferences=learner, config=setup.config)
+              preferences=learner, config=setup.config,
+              on_evaluation=evaluation_hooks(domain, setup.logger, measure, learner,
+                                             fresh_labeler(domain, cfg)))
 
     def finish() -> dict[str, Any]:
         extra = preference_results(learner, domain, her, cfg, setup.run_dir)
-        return finish_run(run, setup, cfg, extra, measure=lambda episodes: {
-            **explicability(her, episodes),
-            **comparisons(her, episodes, cfg.compare.sac_run, cfg.compare.expected_run)})
+        return finish_run(run, setup, cfg, extra, measure=measure)
 
     close = getattr(labeler, "close", lambda: None)  # stops the labelling service of human=web
     return BuiltRun(run, setup, PREFERENCE_RESUME_KEYS, finish, close=close)

@@ -17,7 +17,7 @@ import time
 import hydra
 from omegaconf import DictConfig
 
-from eps_torchrl.evaluation.measures import comparisons, explicability
+from eps_torchrl.evaluation.measures import her_measures
 from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
 from eps_torchrl.modules import PolicyShaping
 from eps_torchrl.training.config import PolicyShapingConfig, register_schema
@@ -42,10 +42,7 @@ def train_policy_shaping(cfg: DictConfig) -> dict:
     extra = {"frames": 0, "updates": 0, "wall_seconds": round(time.perf_counter() - start, 2),
              "sac_run": str(cfg.sac_run), "drlhp_run": str(cfg.drlhp_run), "human": cfg.human.kind,
              "measured_with": human.name}
-    def measure(eps):
-        return {**explicability(human, eps),
-                **comparisons(human, eps, cfg.compare.sac_run, cfg.compare.expected_run)}
-
+    measure = her_measures(human, cfg.compare.sac_run, cfg.compare.expected_run)
     return write_results(setup, cfg.method, cfg.seed, episode_metrics(episodes), episodes, extra, measure,
                          policy=policy, eval_seed=cfg.eval.seed)
 

@@ -24,6 +24,7 @@ from eps_torchrl.evaluation.measures import explicability
 from eps_torchrl.training.config import RecipeConfig, register_schema
 from eps_torchrl.training.factories import make_collector, make_replay_buffer, make_sac_updater
 from eps_torchrl.training.loop import MetricLog, Run
+from eps_torchrl.training.progress import evaluation_hooks
 from eps_torchrl.training.run import (
     BuiltRun,
     believed_world_results,
@@ -52,6 +53,10 @@ def build(cfg: DictConfig) -> BuiltRun:
     updater = make_sac_updater(env, **sac_settings(cfg))
     policy = updater.loss.actor_network  # the acting policy: the loss's actor (the stacked step syncs it)
 
+    # Scored by her, as EPS is, at every evaluation and the last (None: a domain without one).
+    her = domain.default_human()
+    measure = partial(explicability, her) if her is not None else None
+
     # The collector and the replay buffer ([time, env] storage), then the run the loop steps.
     collector = make_collector(env, policy, cfg.collect.frames_per_batch, cfg.collect.init_random_frames,
                                cfg.device)
@@ -59,18 +64,17 @@ def build(cfg: DictConfig) -> BuiltRun:
     run = Run(collector=collector, buffer=buffer, updater=updater, policy=policy,
               evaluator=make_evaluator(domain, cfg.eval.episodes, cfg.eval.seed, cfg.device),
               settings=loop_settings(cfg), run_dir=setup.run_dir, log=MetricLog(setup.logger),
-              config=setup.config)
+              config=setup.config, on_evaluation=evaluation_hooks(domain, setup.logger, measure))
 
     def finish() -> dict[str, Any]:
         extra = {}
         if cfg.world == "human":  # her world too: what she expects to see
             extra = believed_world_results(run, domain, cfg.eval.episodes, cfg.eval.seed, setup.run_dir,
                                            cfg.device)
-        her = domain.default_human()  # scored by her, as EPS is (None: a domain without one)
         if her is None:
             return finish_run(run, setup, cfg, extra)
         extra["measured_with"] = her.name
-        return finish_run(run, setup, cfg, extra, partial(explicability, her))
+        return finish_run(run, setup, cfg, extra, measure)
 
     return BuiltRun(run, setup, SAC_RESUME_KEYS, finish)
 

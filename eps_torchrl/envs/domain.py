@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
@@ -83,6 +84,12 @@ class Domain(Protocol):
 
     def save_believed_figures(self, run_dir: Path, episodes: TensorDictBase) -> None:
         """The pictures of the policy in her believed world (``world=human`` runs)."""
+
+    def evaluation_figure(self, episodes: TensorDictBase, title: str) -> Any | None:
+        """A matplotlib figure of one evaluation's episodes, logged at every evaluation (or None)."""
+
+    def pair_picture(self, first: torch.Tensor, second: torch.Tensor) -> Any | None:
+        """A small RGB array of a query pair, from its segments' positions ``[k + 1, 2]`` (or None)."""
 
 
 def check_world(world: str) -> None:
@@ -187,6 +194,17 @@ class NavigationDomain:
 
         save_paths_figure(self.layout, episode_paths(episodes), Path(run_dir) / "expected_paths.png",
                           title=f"Expected by her on {self.name.upper()}", colour="tab:purple")
+
+    def evaluation_figure(self, episodes: TensorDictBase, title: str) -> Any:
+        from eps_torchrl.evaluation.plots import paths_figure
+        from eps_torchrl.evaluation.rollouts import episode_paths
+
+        return paths_figure(self.layout, episode_paths(episodes), title=title)
+
+    def pair_picture(self, first: torch.Tensor, second: torch.Tensor) -> Any:
+        from eps_torchrl.evaluation.plots import pair_picture
+
+        return pair_picture(self.layout, first, second)
 
 
 def load_domain(spec: Mapping[str, Any] | str | Path | Layout) -> Domain:

@@ -81,5 +81,6 @@ def log_video(logger, name: str, gif: str | Path, step: int = 0) -> bool:
         return False
     import wandb
 
-    logger.experiment.log({name: wandb.Video(str(gif), format="gif")}, step=step)
+    # log_metrics: the video is charted against its group's step (env frames), as the scalars are
+    logger.log_metrics({name: wandb.Video(str(gif), format="gif")}, step=step)
     return True

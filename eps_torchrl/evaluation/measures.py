@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from itertools import pairwise
 from pathlib import Path
 
@@ -74,15 +74,31 @@ def comparisons(human: SyntheticHuman, episodes: TensorDictBase, sac_run: str | 
                 expected_run: str | Path | None = None) -> dict[str, float]:
     """Measures against other runs' saved episodes: a SAC run (win rate, path distance) and a
     human-expected run (path distance to the paths she expects, in her believed world)."""
-    out: dict[str, float] = {}
-    if sac_run:
-        sac = load_trajectories(run_folder(sac_run) / "eval_trajectories.pt")
-        out["win_rate_vs_sac"] = win_rate(human, episodes, sac)
-        out["path_distance_to_sac"] = path_distance(episode_paths(episodes), episode_paths(sac))
-    if expected_run:
-        expected = load_trajectories(run_folder(expected_run) / "expected_trajectories.pt")
-        out["path_distance_to_expected"] = path_distance(episode_paths(episodes), episode_paths(expected))
-    return out
+    return her_measures(human, sac_run, expected_run, explicable=False)(episodes)
+
+
+def her_measures(human: SyntheticHuman, sac_run: str | Path | None = None,
+                 expected_run: str | Path | None = None,
+                 explicable: bool = True) -> Callable[[TensorDictBase], dict[str, float]]:
+    """``episodes -> measures``: :func:`explicability` (unless ``explicable=False``) and the
+    :func:`comparisons` with the runs given, whose episodes are read once, here (a run measures
+    its episodes at every evaluation)."""
+    sac = load_trajectories(run_folder(sac_run) / "eval_trajectories.pt") if sac_run else None
+    expected = (load_trajectories(run_folder(expected_run) / "expected_trajectories.pt")
+                if expected_run else None)
+    sac_paths = episode_paths(sac) if sac is not None else None
+    expected_paths = episode_paths(expected) if expected is not None else None
+
+    def measure(episodes: TensorDictBase) -> dict[str, float]:
+        out = explicability(human, episodes) if explicable else {}
+        if sac is not None:
+            out["win_rate_vs_sac"] = win_rate(human, episodes, sac)
+            out["path_distance_to_sac"] = path_distance(episode_paths(episodes), sac_paths)
+        if expected is not None:
+            out["path_distance_to_expected"] = path_distance(episode_paths(episodes), expected_paths)
+        return out
+
+    return measure
 
 
 def curve_return(history: Sequence[Mapping[str, float]]) -> float:

@@ -1,4 +1,5 @@
-"""Matplotlib drawings of a navigation domain: trajectories on top (appendix Figure 1 style), and her belief."""
+"""Matplotlib drawings: a navigation domain with trajectories on top (appendix Figure 1 style), her
+belief, a query pair, and a run's learning curves."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only: no display on servers or CI
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
@@ -80,17 +82,69 @@ def draw_paths(
     return ax
 
 
-def save_paths_figure(
-    layout: Layout, paths: Sequence[torch.Tensor], path: str | Path, title: str | None = None,
-    colour: str = "tab:red",
-) -> Path:
-    """Writes a PNG of the domain with ``paths`` drawn over it."""
+def paths_figure(layout: Layout, paths: Sequence[torch.Tensor], title: str | None = None,
+                 colour: str = "tab:red") -> matplotlib.figure.Figure:
+    """The domain with ``paths`` drawn over it, as a figure (the caller closes it)."""
     fig, ax = plt.subplots(figsize=(4, 4), dpi=120)
     draw_domain(layout, ax)
     draw_paths(ax, paths, colour=colour)
     ax.set_title(title or layout.name)
     fig.tight_layout()
+    return fig
+
+
+def save_paths_figure(
+    layout: Layout, paths: Sequence[torch.Tensor], path: str | Path, title: str | None = None,
+    colour: str = "tab:red",
+) -> Path:
+    """Writes a PNG of the domain with ``paths`` drawn over it."""
+    return save_figure(paths_figure(layout, paths, title, colour), path)
+
+
+# The learning curves' panels: (learning_curve.json key, axis label); a run draws those it has.
+CURVES = (("return_mean", "return"), ("success_rate", "success rate"),
+          ("explicability", "explicability (her S_H)"),
+          ("preference_accuracy", "held-out preference accuracy"), ("lam", "lambda"))
+
+
+def save_learning_curves(history: Sequence[dict], path: str | Path, title: str | None = None) -> Path | None:
+    """Writes one panel per measure a learning curve holds, against env frames; None if it is empty."""
+    def drawn(key: str) -> bool:  # a measure the curve holds; lambda only where it moved (a schedule)
+        values = {row[key] for row in history if row.get(key) is not None}
+        return len(values) > 1 if key == "lam" else bool(values)
+
+    shown = [(key, label) for key, label in CURVES if drawn(key)]
+    if not history or not shown:
+        return None
+    fig, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown), 2.8), dpi=100, squeeze=False)
+    for ax, (key, label) in zip(axes[0], shown, strict=True):
+        points = [(row["frames"], row[key]) for row in history if row.get(key) is not None]
+        ax.plot(*zip(*points, strict=True), marker="o", ms=3)
+        ax.set_xlabel("env frames", fontsize=8)
+        ax.set_title(label, fontsize=9)
+        ax.tick_params(labelsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
     return save_figure(fig, path)
+
+
+def pair_picture(layout: Layout, first: torch.Tensor, second: torch.Tensor, pixels: int = 160) -> np.ndarray:
+    """A small RGB picture ``[pixels, pixels, 3]`` of a query pair over the domain: the first
+    segment's path in blue, the second's in orange, each from an open circle to a dot."""
+    fig = plt.figure(figsize=(pixels / 80, pixels / 80), dpi=80)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    draw_domain(layout, ax)
+    for points, colour in ((first, "tab:blue"), (second, "tab:orange")):
+        xy = torch.as_tensor(points).detach().cpu()
+        ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=2, zorder=4)
+        ax.plot(xy[0, 0], xy[0, 1], "o", mfc="none", mec=colour, ms=5, zorder=5)
+        ax.plot(xy[-1, 0], xy[-1, 1], "o", color=colour, ms=4, zorder=5)
+    ax.set_axis_off()
+    fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return image
 
 
 def motion_grids(motion: MotionModel, layout: Layout, per_cell: int = 8) -> tuple[torch.Tensor, torch.Tensor]:

@@ -6,7 +6,13 @@ from eps_torchrl.preferences.dataset import (
     stack_pairs,
 )
 from eps_torchrl.preferences.fitting import bradley_terry_pair_logits, expectation_pair_logits
-from eps_torchrl.preferences.learner import Labeler, PreferenceLearner, QuerySchedule, SegmentSampler
+from eps_torchrl.preferences.learner import (
+    Labeler,
+    PreferenceLearner,
+    QueryRound,
+    QuerySchedule,
+    SegmentSampler,
+)
 from eps_torchrl.preferences.preference_model import (
     BradleyTerryModel,
     ExpectationModel,
@@ -29,7 +35,7 @@ from eps_torchrl.preferences.queries import (
 __all__ = [
     "BradleyTerryModel", "DisagreementSelector", "EntropySelector", "ExpectationModel", "Labeler",
     "PreferenceDataError", "PreferenceDataset", "PreferenceLearner", "PreferenceModel", "PreferenceModelError",
-    "QuerySchedule", "QuerySelector", "RewardFitter", "SegmentSampler", "UniformSelector",
+    "QueryRound", "QuerySchedule", "QuerySelector", "RewardFitter", "SegmentSampler", "UniformSelector",
     "bradley_terry_pair_logits", "expectation_pair_logits", "make_preference_model", "make_selector",
     "recent_segment_buffer", "sample_pairs", "segment_buffer", "stack_pairs",
 ]

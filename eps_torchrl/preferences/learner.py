@@ -19,6 +19,7 @@ on a raw (unshaped) sample. With no model (the oracle's exact ``u_H``) only step
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -31,6 +32,7 @@ from eps_torchrl.preferences.models import preference_accuracy
 from eps_torchrl.preferences.preference_model import PreferenceModel, RewardFitter
 from eps_torchrl.preferences.queries import QuerySelector, recent_segment_buffer, sample_pairs, segment_buffer
 from eps_torchrl.transforms.reshaped_reward import SURROGATE, ReshapedReward
+from eps_torchrl.utils.rng import untouched_rng
 
 
 class Labeler(Protocol):
@@ -107,6 +109,21 @@ class QuerySchedule:
                 raise ValueError(f"preferences.{key}={getattr(self, key)} is not allowed; allowed: >= 0")
 
 
+@dataclass
+class QueryRound:
+    """One round of queries as the learner saw it, handed to each of its ``on_round`` observers.
+
+    ``answers`` are the answers that came in this round (people may answer earlier rounds
+    late); ``before`` and ``after`` are the model's ``P(first preferred)`` of each, before and
+    after the refit on them (``before`` is None until the model has been fitted once).
+    """
+
+    frames: int
+    answers: PreferenceDataset
+    before: torch.Tensor | None
+    after: torch.Tensor | None
+
+
 class PreferenceLearner:
     """Learns ``u^_H`` from a labeler's answers about segments of ``buffer`` and keeps ``shaping`` current.
 
@@ -120,12 +137,16 @@ class PreferenceLearner:
         fitter: fits ``model`` on all answers after each round.
         schedule: when and how much to ask.
         dataset: where answers go (a fresh one by default).
+        on_round: observers of each round (``QueryRound -> None``), e.g. the W&B table of
+            ``eps_torchrl.training.media``; the model's predictions they get are computed only
+            for observers whose ``active`` is not False.
     """
 
     def __init__(self, buffer: ReplayBuffer, shaping: ReshapedReward, labeler: Labeler,
                  model: PreferenceModel | None, sampler: SegmentSampler, selector: QuerySelector | None,
                  fitter: RewardFitter | None, schedule: QuerySchedule,
-                 dataset: PreferenceDataset | None = None) -> None:
+                 dataset: PreferenceDataset | None = None,
+                 on_round: Sequence[Callable[[QueryRound], None]] = ()) -> None:
         if model is not None and fitter is None:
             raise ValueError("a PreferenceLearner with a model needs fitter=RewardFitter(...)")
         self.shaping, self.labeler, self.model, self.sampler = shaping, labeler, model, sampler
@@ -138,6 +159,7 @@ class PreferenceLearner:
         self.raw = TensorDictReplayBuffer(storage=buffer.storage)
         self.next_query = schedule.start_after
         self.last_accuracy = float("nan")
+        self.on_round = [o for o in on_round if getattr(o, "active", True)]
 
     @property
     def storage(self) -> Storage:
@@ -169,16 +191,33 @@ class PreferenceLearner:
             chosen = candidates[self.selector(candidates, m)]
         else:  # nothing learned yet: any pairs are as informative as others
             chosen = candidates[:m]
-        self.dataset.extend(self.labeler.answer(chosen))
+        new = self.labeler.answer(chosen)
+        self.dataset.extend(new)
         self.asked += m
+        before = self._predict(new) if self.model.fitted else None
         if len(self.dataset) == 0 or bool(self.dataset.skipped.all()):
+            self._tell(QueryRound(seed, new, before, None))
             return {}  # no usable answer yet (people labelling asynchronously)
         pairs, labels = self.dataset.trainable()
         pairs = self.model.prepare(pairs)
         losses = self.fitter(self.model, pairs, labels, seed=seed)
         with torch.no_grad():
             self.last_accuracy = preference_accuracy(self.model.logits(pairs), labels)
+        self._tell(QueryRound(seed, new, before, self._predict(new)))
         return {"prefs/reward_loss": losses[-1], "prefs/train_accuracy": self.last_accuracy}
+
+    def _predict(self, answers: PreferenceDataset) -> torch.Tensor | None:
+        """The model's ``P(first preferred)`` of ``answers``' pairs, for the round's observers
+        (none when there are no observers); drawn under a copy of the random state."""
+        if not self.on_round or answers.pairs is None:
+            return None
+        with torch.no_grad(), untouched_rng():
+            logits = self.model.logits(self.model.prepare(answers.pairs))
+            return torch.sigmoid(logits.reshape(len(answers), -1).mean(1)).cpu()  # the ensemble's mean logit
+
+    def _tell(self, round_: QueryRound) -> None:
+        for observer in self.on_round:
+            observer(round_)
 
     # ------------------------------------------------------------------ checkpoint support
     def state_dict(self) -> dict[str, Any]:

@@ -40,6 +40,7 @@ from eps_torchrl.training.loggers import wandb_run_id
 from eps_torchrl.training.sac_update import METRIC_NAMES, SACUpdater
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
 from eps_torchrl.utils.atomic import atomic_write
+from eps_torchrl.utils.rng import untouched_rng
 
 # Keys that say how a run computes, not what it trains: a checkpoint resumes under another value
 # (the two SAC updaters are the same losses, and sac.bf16 and preferences.bf16 the same losses at
@@ -96,10 +97,10 @@ class MetricLog:
         self.logger = logger
 
     def __call__(self, metrics: dict[str, float], step: int) -> None:
-        if self.logger is None:
+        if self.logger is None or not metrics:
             return
-        for key, value in metrics.items():
-            self.logger.log_scalar(key, float(value), step=step)
+        # one call, so W&B writes one history row per iteration, not one per scalar
+        self.logger.log_metrics({key: float(value) for key, value in metrics.items()}, step=step)
 
 
 @dataclass
@@ -117,6 +118,9 @@ class Run:
         log: where metrics go.
         preferences: the run's preference learner, checkpointed with it (``None`` for SAC).
         config: the resolved config, saved in the checkpoint and compared on resume.
+        on_evaluation: hooks ``(episodes, frames) -> metrics`` run at every evaluation
+            (``eps_torchrl.training.progress``): their metrics join the learning curve and the
+            logger's ``eval/`` charts; they run under a copy of the random state.
     """
 
     collector: Collector
@@ -129,6 +133,7 @@ class Run:
     log: MetricLog = field(default_factory=lambda: MetricLog(None))
     preferences: Any = None
     config: dict = field(default_factory=dict)
+    on_evaluation: list[Callable[[TensorDictBase, int], dict[str, float]]] = field(default_factory=list)
     frames: int = 0
     updates: int = 0
     wall_seconds: float = 0.0
@@ -223,11 +228,15 @@ class Run:
         return self.evaluator(self.policy, episodes, seed)
 
     def evaluate_and_record(self) -> dict[str, float]:
-        metrics, _ = self.evaluate()
+        """Evaluates, runs the ``on_evaluation`` hooks, appends the learning curve's row and logs it."""
+        metrics, episodes = self.evaluate()
+        with untouched_rng():  # measuring must not move the generators training draws from
+            for hook in self.on_evaluation:
+                metrics.update(hook(episodes, self.frames))
         row = {"frames": self.frames, "updates": self.updates,
                "wall_seconds": round(self.wall_seconds, 2), **metrics}
         self.history.append(row)
-        self.log({f"eval/{k}": v for k, v in metrics.items()}, self.frames)
+        self.log({f"eval/{k}": v for k, v in metrics.items() if v is not None}, self.frames)
         return row
 
     def write_history(self, path: str | Path | None = None) -> Path:

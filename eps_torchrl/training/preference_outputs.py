@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 
 from eps_torchrl.envs.domain import Domain
 from eps_torchrl.preferences.learner import PreferenceLearner
-from eps_torchrl.preferences.models import her_scores_accuracy, preference_accuracy
 from eps_torchrl.training.factories import WEB_KINDS
+from eps_torchrl.training.progress import HELD_OUT_FINAL, held_out_accuracy
 
 # Monte-Carlo draws of the oracle's u_H per transition. It is computed once, when the transition
 # enters the buffer (not on every sample), so many draws cost little and leave little noise in r~.
@@ -46,10 +46,20 @@ def human_settings(cfg: DictConfig) -> dict[str, Any]:
     }
 
 
+def fresh_labeler(domain: Domain, cfg: DictConfig) -> Callable[[int], Any] | None:
+    """``offset -> a fresh copy of her`` (seeded ``seed + 10_000 + offset``) for held-out answers,
+    or None when people label (there is no held-out oracle for people)."""
+    if cfg.human.kind in WEB_KINDS:
+        return None
+    human, base = human_settings(cfg), cfg.seed + 10_000
+    return lambda offset: domain.labeler(human["measured_kind"], base + offset, belief=human["belief"],
+                                         **human["settings"])
+
+
 def preference_results(learner: PreferenceLearner, domain: Domain, her: Any, cfg: DictConfig,
                        run_dir: Path) -> dict[str, Any]:
     """Saves the answers; measures the model on 1,000 fresh pairs answered by a fresh copy of her."""
-    shaping, human = learner.shaping, human_settings(cfg)
+    shaping = learner.shaping
     extra: dict[str, Any] = {"lam": cfg.lam, "human": cfg.human.kind, "oracle": cfg.oracle,
                              "bound": shaping.bound, "queries": len(learner.dataset),
                              "preference_accuracy": None, "preference_accuracy_her_scores": None,
@@ -59,17 +69,9 @@ def preference_results(learner: PreferenceLearner, domain: Domain, her: Any, cfg
         extra["bound_steps"] = shaping.bound_steps
     if len(learner.dataset):
         learner.dataset.save(run_dir / "preferences.npz")
-    if learner.model is not None and learner.model.fitted and cfg.human.kind not in WEB_KINDS:
-        # Held-out answers need a synthetic human; for people there is no held-out oracle.
-        held_out = learner.sampler.sample_buffer(1000)
-        fresh = domain.labeler(human["measured_kind"], cfg.seed + 10_000, belief=human["belief"],
-                               **human["settings"])
-        answers = fresh.label(held_out)
-        keep = ~answers["skipped"]
-        with torch.no_grad():
-            extra["preference_accuracy"] = preference_accuracy(learner.model.logits(held_out[keep]),
-                                                               answers["label"][keep])
-        extra["preference_accuracy_her_scores"] = her_scores_accuracy(answers[keep])
+    fresh = fresh_labeler(domain, cfg)
+    if fresh is not None:
+        extra.update(held_out_accuracy(learner, fresh(0), HELD_OUT_FINAL))
     return extra
 
 

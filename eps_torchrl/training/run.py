@@ -3,7 +3,8 @@
 This is the only training module that reads a hydra config; it hands plain values to the
 factories (``eps_torchrl.training.factories``) and the parts. A run directory holds
 ``eval.json``, ``paths.png`` (driving: ``drive.gif``, one test drive), ``eval_trajectories.pt``,
-``learning_curve.json``, ``checkpoints/last.pt`` and the logger's files. ``eval.json`` is
+``learning_curve.json`` and its picture ``learning_curves.png``, ``checkpoints/last.pt`` and the
+logger's files. ``eval.json`` is
 written last, so a folder holding it is a finished run.
 """
 
@@ -27,11 +28,13 @@ from torchrl.record.loggers import Logger
 
 from eps_torchrl.envs.domain import Domain
 from eps_torchrl.envs.layout import LayoutError
+from eps_torchrl.evaluation.plots import save_learning_curves
 from eps_torchrl.evaluation.rollouts import episode_metrics, load_trajectories, run_episodes
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, resolved_updater, validate
 from eps_torchrl.training.loggers import make_logger, run_identity
 from eps_torchrl.training.loop import Evaluator, LoopSettings, Run
+from eps_torchrl.training.media import log_final_figures
 from eps_torchrl.training.run_folder import claim_run_dir, write_config
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
 from eps_torchrl.utils.atomic import AtomicWriteError, atomic_write
@@ -157,6 +160,8 @@ def finish_run(run: Run, setup: RunSetup, cfg: DictConfig, extra: dict[str, Any]
     """
     metrics, episodes = run.evaluate()
     run.write_history()
+    save_learning_curves(run.history, setup.run_dir / "learning_curves.png",
+                         title=f"{cfg.method.upper()} on {setup.domain.name.upper()}, seed {cfg.seed}")
     extra = {**run_counts(run, cfg), **(extra or {})}
     return write_results(setup, cfg.method, cfg.seed, metrics, episodes, extra,
                          measure, policy=run.policy, eval_seed=cfg.eval.seed)
@@ -202,6 +207,7 @@ def write_results(
              f"{metrics['success_rate']:.0%}, return {metrics['return_mean']:.1f}")
     step = int(result.get("frames", 0))
     domain.save_figures(run_dir, episodes, title, policy, setup.logger, step, eval_seed)
+    log_final_figures(setup.logger, run_dir, step)
     write_eval_json(run_dir, result)
     if setup.logger is not None:
         for key in ("return_mean", "success_rate", "failure_rate"):

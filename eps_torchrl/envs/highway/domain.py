@@ -176,3 +176,9 @@ class DrivingDomain:
 
     def save_believed_figures(self, run_dir: Path, episodes) -> None:
         return None  # the dry road's drives are kept in expected_trajectories.pt; no map to draw
+
+    def evaluation_figure(self, episodes, title: str) -> None:
+        return None  # a drive is a GIF (rendered once, at the end: it costs seconds), not a map
+
+    def pair_picture(self, first, second) -> None:
+        return None  # segments are kinematics, not positions on a map
