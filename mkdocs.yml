@@ -19,6 +19,7 @@ nav:
   - Configuration: configuration.md
   - Labelling by people: labelling.md
   - Reproduction: reproduction.md
+  - W&B dashboards: wandb.md
   - Performance: performance.md
   - API reference: api.md
 markdown_extensions:

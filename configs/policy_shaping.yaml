@@ -19,10 +19,14 @@ compare:
 run_dir: runs/${method}/${domain.name}/seed${seed}
 
 # hydra writes nothing: the run writes its checked config (config.yaml) into run_dir
-# itself, after every check passed, so a refused command leaves the folder as it was.
+# itself, after every check passed, so a refused command leaves the folder as it was. A sweep
+# (-m) writes only its multirun.yaml, into runs/sweeps/<time>/; each job has its own run_dir.
 hydra:
   run:
     dir: .
+  sweep:
+    dir: runs/sweeps/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: .
   job:
     chdir: false
   output_subdir: null

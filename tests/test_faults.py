@@ -31,7 +31,8 @@ RECIPES = {"sac": (REPO / "recipes" / "sac.py", SAC_RUN), "eps": (REPO / "recipe
 # (file, which write, before or after its rename): each checkpoint, and each output of the finish
 WRITES = [("last.pt", 1, "before"), ("last.pt", 2, "after"), ("last.pt", 4, "before"),
           ("eval_trajectories.pt", 1, "before"), ("eval_trajectories.pt", 1, "after"),
-          ("learning_curve.json", 1, "before"), ("paths.png", 1, "after"), ("eval.json", 1, "before")]
+          ("learning_curve.json", 1, "before"), ("learning_curves.png", 1, "after"), ("paths.png", 1, "after"),
+          ("eval.json", 1, "before")]
 EPS_WRITES = [("preferences.npz", 1, "before"), ("preferences.npz", 1, "after")]
 
 

@@ -393,3 +393,36 @@ def test_an_installed_package_runs_the_grid_from_another_folder(tmp_path: Path) 
     assert done.returncode == 0, done.stderr[-3000:]
     assert (elsewhere / "grid" / "table.md").is_file()
     assert json.loads((elsewhere / "grid" / "runs" / "sac_d1_seed0" / "eval.json").read_text())["frames"] == 400
+
+
+
+def test_a_grid_logged_to_wandb_has_its_runs_in_groups_and_one_summary_run(tmp_path: Path) -> None:
+    from wandb_records import records, run_of
+
+    from eps_torchrl.reproduction.__main__ import write_report
+
+    dest = tmp_path / "mygrid"  # the layout of eps-reproduce --out mygrid --logger wandb
+    root = dest / "runs"
+    runs = plan(["sac", "expected", "eps"], ["d1"], [0.0, 1.0], [0], root=root,
+                extra=(*TINY_GRID, "frames=200"))
+    results = run_local(runs, root, logger="wandb")
+    write_report(runs, results, root, dest, {"domains": ["d1"], "logger": "wandb", "runs": len(runs)})
+    run, _ = run_of(root / "eps_d1_lam1_seed0")
+    assert run.run_group == "mygrid-d1" and run.job_type == "eps"
+    (summary_file,) = (dest / "wandb").glob("offline-run-*/run-*.wandb")
+    found = records(summary_file)
+    summary_run = next(r.run for r in found if r.WhichOneof("record_type") == "run")
+    assert summary_run.run_group == "mygrid" and summary_run.job_type == "summary"
+    config = {item.key: json.loads(item.value_json) for item in summary_run.config.update}
+    assert config["domains"] == ["d1"] and config["logger"] == "wandb"
+    logged = {item.key or "/".join(item.nested_key) for r in found if r.WhichOneof("record_type") == "history"
+              for item in r.history.item}
+    assert {"claims/_type", "table/_type", "figures/behaviours_d1/_type", "figures/lambda_sweep_d1/_type",
+            "figures/learning_curves_d1/_type"} <= logged
+    report = json.loads((dest / "results.json").read_text())
+    (claims_table,) = (dest / "wandb").glob("offline-run-*/files/media/table/claims_*.table.json")
+    assert len(json.loads(claims_table.read_text())["data"]) == len(report["summary"]["claims"]) > 0
+    (artifact,) = [r.artifact for r in found
+                   if r.WhichOneof("record_type") == "artifact" and r.artifact.type == "grid-results"]
+    assert {e.path for e in artifact.manifest.contents} == {
+        "results.json", "table.md", *(f"runs/{name}/eval.json" for name in report["runs"])}

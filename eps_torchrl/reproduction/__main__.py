@@ -20,6 +20,7 @@ stopped call's too), so ``results.json`` gives the grid's time over all its call
     eps-reproduce --stack --stack-seeds --stack-sweep-seeds --stack-domains --bf16
                                      # and the seed groups of every domain as one (12 runs, not 3)
     eps-reproduce --stack --stack-seeds --bf16 --report progress/   # its runs so far
+    eps-reproduce --logger wandb     # every run a W&B run, and the grid's summary run (offline)
 
 ``--report DIR`` trains nothing: it writes the table, results.json and figures of the runs
 that have finished so far into DIR (a running or stopped grid's progress), leaving the
@@ -51,6 +52,7 @@ from eps_torchrl.reproduction import (
     with_pit_clearance,
     with_reference_explicability,
 )
+from eps_torchrl.reproduction.wandb_summary import log_grid_summary
 from eps_torchrl.utils.atomic import atomic_write
 from eps_torchrl.utils.cpu import BF16_MODES, cpu_record
 
@@ -88,6 +90,11 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
                     help="the stacked groups' update and the u^_H fits (preferences.bf16) in bf16 "
                          "autocast: auto (the bare flag) where the CPU has bf16 instructions (fp32 "
                          "elsewhere, where bf16 is slower), on, off")
+    ap.add_argument("--logger", choices=("csv", "wandb", "none"), default="csv",
+                    help="each run's logger (default csv); wandb: every run is a W&B run in the group "
+                         "<grid folder>-<domain>, and the report logs the grid's summary run")
+    ap.add_argument("--wandb-mode", choices=("offline", "online"), default="offline",
+                    help="with --logger wandb: offline (default; wandb sync later) or online")
     ap.add_argument("--report", type=Path, metavar="DIR",
                     help="train nothing: write the table, results.json and figures of the runs of this "
                          "grid that have finished so far into DIR (the grid's own files are left alone)")
@@ -99,6 +106,8 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
         ap.error("--stack-domains stacks the seed groups of every domain; it needs --stack-seeds")
     root = args.out / "runs"
     extra = [f"frames={args.frames}"] if args.frames else []
+    if args.logger == "wandb" and args.wandb_mode != "offline":
+        extra.append(f"logger.mode={args.wandb_mode}")
     # --bf16 reaches the u^_H fits too (preferences.bf16), in every run that fits one
     fit_extra = [f"preferences.bf16={args.bf16}"] if args.bf16 != "off" else []
     runs = plan(args.methods, args.domains, args.lams, args.seeds, root=root, extra=extra,
@@ -106,8 +115,8 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
     grid = {"methods": args.methods, "domains": args.domains, "lams": args.lams, "seeds": args.seeds,
             "frames": args.frames, "eps_overrides": args.eps_overrides, "stack": args.stack,
             "stack_seeds": args.stack_seeds, "stack_sweep_seeds": args.stack_sweep_seeds,
-            "stack_domains": args.stack_domains, "bf16": args.bf16,
-            "runs": len(runs)}
+            "stack_domains": args.stack_domains, "bf16": args.bf16, "logger": args.logger,
+            "wandb_mode": args.wandb_mode, "runs": len(runs)}
     if args.report is not None:
         report_progress(runs, root, args.out / "grid_clock.json", args.report, grid)
         return
@@ -124,12 +133,12 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
         bar.set_postfix_str(f"{run.name}: return {result['return_mean']:.1f}")
 
     if args.local:
-        results = run_local(runs, root, progress, stack=args.stack, bf16=args.bf16,
+        results = run_local(runs, root, progress, logger=args.logger, stack=args.stack, bf16=args.bf16,
                             stack_seeds=args.stack_seeds, sweep_seeds=args.stack_sweep_seeds,
                             stack_domains=args.stack_domains)
     else:
         results = run_on_ray(runs, root, address=args.address, num_cpus=args.num_cpus, progress=progress,
-                             stack=args.stack, bf16=args.bf16, stack_seeds=args.stack_seeds,
+                             logger=args.logger, stack=args.stack, bf16=args.bf16, stack_seeds=args.stack_seeds,
                              sweep_seeds=args.stack_sweep_seeds, stack_domains=args.stack_domains)
     bar.close()
     total = clock.stop()
@@ -154,6 +163,9 @@ def write_report(runs: list[Run], results: dict[str, dict[str, Any]], root: Path
     written = figures(runs, root, dest)
     print((dest / "table.md").read_text())
     print(f"figures: {', '.join(p.name for p in written)}")
+    if grid.get("logger") == "wandb":
+        run_id = log_grid_summary(dest, summary, runs, root, written, mode=grid.get("wandb_mode", "offline"))
+        print(f"W&B summary run {run_id} in {dest / 'wandb'}")
 
 
 def report_progress(runs: list[Run], root: Path, clock_file: Path, dest: Path, grid: dict[str, Any]) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import json
+import os
 import shlex
 import signal
 import subprocess
@@ -22,6 +23,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from eps_torchrl.training.loggers import own_wandb_service
 from eps_torchrl.utils.cpu import check_bf16_mode
 
 
@@ -227,6 +229,7 @@ def _call(cmd: list[str], log_path: Path, name: str) -> None:
         log.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {shlex.join(cmd)}\n")  # one line per attempt
         log.flush()
         proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT,  # run dirs are absolute
+                              env=own_wandb_service(os.environ),
                               preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
     if proc.returncode != 0:
         raise RuntimeError(f"{name} failed (exit {proc.returncode}); see {log_path}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 from torchrl.record.loggers import Logger
@@ -62,10 +63,11 @@ def flat_config(config: dict, prefix: str = "") -> dict:
     return out
 
 
-def run_identity(config: dict, domain: str) -> dict:
+def run_identity(config: dict, domain: str, default_group: str | None = None) -> dict:
     """A run's W&B identity from its resolved config: the flat config (``domain`` as its name,
-    the layout under ``domain_spec.*``), ``group`` (``logger.group``, else the domain),
-    ``job_type`` (the method) and ``tags`` (the human, the oracle, the world, ``logger.tags``)."""
+    the layout under ``domain_spec.*``), ``group`` (``logger.group``, else ``default_group``, else
+    the domain), ``job_type`` (the method) and ``tags`` (the human, the oracle, the world,
+    ``logger.tags``)."""
     logger = config.get("logger") or {}
     flat = flat_config({k: v for k, v in config.items() if k != "domain"})
     flat.update(flat_config({"domain_spec": config.get("domain") or {}}), domain=domain)
@@ -74,8 +76,8 @@ def run_identity(config: dict, domain: str) -> dict:
     tags += ["oracle"] if config.get("oracle") else []
     tags += [f"world={config['world']}"] if config.get("world", "agent") != "agent" else []
     tags += [str(t) for t in logger.get("tags") or []]
-    return {"config": flat, "group": logger.get("group") or domain, "job_type": config.get("method"),
-            "tags": tags}
+    return {"config": flat, "group": logger.get("group") or default_group or domain,
+            "job_type": config.get("method"), "tags": tags}
 
 
 def wandb_run_id(logger: Logger | None) -> str | None:
@@ -83,3 +85,10 @@ def wandb_run_id(logger: Logger | None) -> str | None:
     if isinstance(logger, WandbLogger):
         return logger.experiment.id
     return None
+
+
+def own_wandb_service(environ: Mapping[str, str]) -> dict[str, str]:
+    """``environ`` without ``WANDB_SERVICE``: a process that has used W&B names its own W&B service
+    there, and a child that inherits it logs through the parent's service, whose files are lost
+    if the parent ends first; each recipe process starts its own."""
+    return {k: v for k, v in environ.items() if k != "WANDB_SERVICE"}

@@ -95,7 +95,8 @@ class EvaluationFigure:
 
     def __call__(self, episodes: TensorDictBase, frames: int) -> dict[str, float]:
         if is_wandb(self.logger):
-            figure = self.figure(episodes, f"{self.name} at {frames:,} frames")
+            name = getattr(self.logger, "exp_name", None) or self.name  # the run's name: eps-d1-seed0
+            figure = self.figure(episodes, f"{name} at {frames:,} frames")
             if figure is not None:
                 log_figure(self.logger, "eval/paths", figure, frames)
         return {}

@@ -35,7 +35,7 @@ from eps_torchrl.training.config import ConfigError, resolved_updater, validate
 from eps_torchrl.training.loggers import make_logger, run_identity
 from eps_torchrl.training.loop import Evaluator, LoopSettings, Run
 from eps_torchrl.training.media import log_final_figures
-from eps_torchrl.training.run_folder import claim_run_dir, write_config
+from eps_torchrl.training.run_folder import check_logger_folder, claim_run_dir, write_config
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
 from eps_torchrl.utils.atomic import AtomicWriteError, atomic_write
 from eps_torchrl.utils.cpu import resolve_bf16, usable_cores
@@ -100,13 +100,14 @@ def prepare_run(cfg: DictConfig, schema: type | None = None) -> RunSetup:
     # nothing is written before here: a refused config or checkpoint leaves the folder as it was
     run_dir = claim_run_dir(cfg.run_dir, resume=cfg.resume if checkpoint is not None else None,
                             overwrite=cfg.overwrite)
+    check_logger_folder(run_dir, cfg.logger.backend)
     config = OmegaConf.to_container(cfg, resolve=True)
     write_config(run_dir, config)
     torch.set_num_threads(cfg.threads or usable_cores())
     if cfg.keep_freed_memory:
         keep_freed_memory()
     seed_everything(cfg.seed)
-    identity = run_identity(config, domain.name)
+    identity = run_identity(config, domain.name, default_group=sweep_group(domain.name))
     logger = make_logger(
         cfg.logger.backend, run_dir, exp_name=f"{cfg.method}-{domain.name}-seed{cfg.seed}",
         project=cfg.logger.project, mode=cfg.logger.mode, config=identity["config"],
@@ -227,16 +228,42 @@ def write_eval_json(run_dir: Path, result: dict[str, Any]) -> None:
 def run_cli(train: Callable[[DictConfig], dict[str, Any]], cfg: DictConfig,
             summary: Callable[[dict[str, Any]], str]) -> None:
     """A recipe's entry point: train, print a one-line summary; a bad input prints
-    ``error: ...`` (one line naming the value and what is allowed) and exits with status 2."""
+    ``error: ...`` (one line naming the value and what is allowed) and exits with status 2. In a
+    hydra sweep (``-m``) a refused job prints its line and the sweep goes on to the next job;
+    :func:`cli_main` exits with status 2 at the end."""
     try:
         result = train(cfg)
     except (ConfigError, LayoutError, CheckpointError) as err:  # RunFolderError is a ConfigError
         print(f"error: {err}", file=sys.stderr)
+        if in_hydra_sweep():
+            REFUSED_JOBS.append(str(err))
+            return
         sys.exit(2)
     except AtomicWriteError as err:  # a full disk: the last checkpoint is whole, so resume= works
         print(f"error: {err.strerror}", file=sys.stderr)
         sys.exit(1)
     print(f"{summary(result)} ({result['wall_seconds']:.0f} s) -> {cfg.run_dir}")
+
+
+REFUSED_JOBS: list[str] = []  # the refusals of a hydra sweep's jobs, in this process
+
+
+def in_hydra_sweep() -> bool:
+    """True inside a job of ``python recipes/<recipe>.py -m ...`` (hydra's multirun)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def sweep_group(domain: str) -> str | None:
+    """A hydra sweep's W&B group, ``<domain>-sweep-<its folder's name>`` (the sweep's start time);
+    None outside a sweep."""
+    if not in_hydra_sweep():
+        return None
+    from hydra.core.hydra_config import HydraConfig
+
+    return f"{domain}-sweep-{Path(HydraConfig.get().sweep.dir).name}"
 
 
 def broken_yaml(folders: list[Path]) -> str | None:
@@ -275,6 +302,9 @@ def cli_main(main: Callable[[], None], argv: list[str] | None = None) -> None:
         print(f"error: {problem}", file=sys.stderr)
         sys.exit(2)
     main()
+    if REFUSED_JOBS:  # a sweep's refused jobs, each reported in its line as it was refused
+        print(f"error: {len(REFUSED_JOBS)} job(s) of the sweep were refused (above)", file=sys.stderr)
+        sys.exit(2)
 
 
 def save_eval_trajectories(episodes: TensorDictBase, path: Path) -> None:

@@ -23,8 +23,8 @@ from eps_torchrl.utils.atomic import atomic_write
 
 # What a run writes into its folder; eval.json (the marker of a finished run) first.
 RUN_OUTPUTS = ("eval.json", "checkpoints", "eval_trajectories.pt", "expected_trajectories.pt",
-               "learning_curve.json", "preferences.npz", "paths.png", "expected_paths.png", "drive.gif",
-               "labelling.json", "config.yaml", "logs", "wandb")
+               "learning_curve.json", "learning_curves.png", "preferences.npz", "paths.png",
+               "expected_paths.png", "drive.gif", "labelling.json", "config.yaml", "logs", "wandb")
 HOLDS_A_RUN = ("eval.json", "checkpoints/last.pt")  # a finished run, or one that can be resumed
 PEOPLE_DATA = ("labels.sqlite",)  # answers people gave: never removed by a run
 TEMPORARY = ".*.tmp"  # atomic_write's temporaries: ".<name>.<random>.tmp"
@@ -74,8 +74,9 @@ def remove_outputs(folder: Path) -> None:
             path.unlink()
 
 
-def check_writable(folder: Path) -> None:
-    """Creates ``folder`` if needed and writes a probe file into it: a RunFolderError if it cannot."""
+def check_writable(folder: Path, what: str | None = None, allowed: str = "a folder you can write to") -> None:
+    """Creates ``folder`` if needed and writes a probe file into it: a RunFolderError if it
+    cannot, starting with ``what`` (default ``run_dir=<folder>``)."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=folder):
@@ -84,8 +85,17 @@ def check_writable(folder: Path) -> None:
         reason = err.strerror or type(err).__name__
         if err.errno == errno.ENOSPC:
             reason = "no space left on the device"
-        raise RunFolderError(f"run_dir={folder} cannot be written ({reason}); allowed: a folder you can "
-                             "write to") from err
+        what = what or f"run_dir={folder}"
+        raise RunFolderError(f"{what} cannot be written ({reason}); allowed: {allowed}") from err
+
+
+def check_logger_folder(run_dir: Path, backend: str) -> None:
+    """The W&B logger writes (and stages its tables) in ``run_dir/wandb``: refused in one line
+    before training if that cannot be written, rather than by W&B's stack trace after."""
+    if backend == "wandb":
+        folder = Path(run_dir) / "wandb"
+        check_writable(folder, what=f"logger.backend=wandb writes to {folder}, which",
+                       allowed="a run_dir whose wandb/ folder you can write to, or logger.backend=csv|none")
 
 
 def remove_stale_temporaries(folder: Path, pattern: str = TEMPORARY) -> list[Path]:
