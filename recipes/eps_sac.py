@@ -45,7 +45,7 @@ from eps_torchrl.training.media import QueryRoundTable
 from eps_torchrl.training.preference_outputs import (
     ORACLE_DRAWS,
     PREFERENCE_RESUME_KEYS,
-    fresh_labeler,
+    held_out_labelers,
     human_settings,
     preference_results,
     summary_line,
@@ -125,7 +125,7 @@ def build(cfg: DictConfig) -> BuiltRun:
               settings=loop_settings(cfg), run_dir=setup.run_dir, log=MetricLog(setup.logger),
               preferences=learner, config=setup.config,
               on_evaluation=evaluation_hooks(domain, setup.logger, measure, learner,
-                                             fresh_labeler(domain, cfg)))
+                                             held_out_labelers(domain, cfg)))
 
     def finish() -> dict[str, Any]:
         extra = preference_results(learner, domain, her, cfg, setup.run_dir)

@@ -33,8 +33,13 @@ def test_the_identity_of_a_config() -> None:
     config = {"method": "eps", "world": "agent", "oracle": True, "domain": {"name": "d1", "size": 7},
               "human": {"kind": "default", "beta": 1.0}, "logger": {"group": None, "tags": ["mine"]}}
     found = run_identity(config, "d1")
-    assert found["group"] == "d1" and found["job_type"] == "eps"
+    assert found["group"] == "d1" and found["job_type"] == "eps_oracle"  # the grid's name for the variant
     assert found["tags"] == ["human=default", "oracle", "mine"]
+    learned = {**config, "oracle": False, "lam": 0.5, "seed": 2}
+    assert run_identity(learned, "d1")["name"] == "eps-d1-lam0.5-seed2"
+    unbiased = {**config, "oracle": False, "human": {"kind": "unbiased"}}
+    assert run_identity(unbiased, "d3")["job_type"] == "eps_unbiased"
+    assert run_identity({"method": "sac", "seed": 1}, "d1")["name"] == "sac-d1-seed1"
     assert found["config"]["domain"] == "d1" and found["config"]["domain_spec.size"] == 7
     assert found["config"]["human.beta"] == 1.0
     assert flat_config({"a": {"b": {"c": 1}, "d": []}}) == {"a.b.c": 1, "a.d": []}
@@ -112,9 +117,16 @@ def test_a_bad_logger_setting_is_refused_in_one_line_before_anything_is_written(
     assert not (tmp_path / "run").exists()
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "wandb").write_text("not a folder")  # W&B cannot write into it
-    with pytest.raises(RunFolderError, match="logger.backend=wandb writes to .*wandb, which cannot be written"):
+    with pytest.raises(RunFolderError, match="logger=wandb writes to .*wandb, which cannot be written"):
         eps.train_eps(tiny_config("eps_sac", tmp_path / "run", "logger=wandb"))
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["wandb"]
+    # a finished run is refused before overwrite=true removes anything
+    eps.train_eps(tiny_config("eps_sac", tmp_path / "done", "logger=none", "frames=200"))
+    before = sorted(p.name for p in (tmp_path / "done").iterdir())
+    (tmp_path / "done" / "wandb").write_text("not a folder")
+    with pytest.raises(RunFolderError, match="not a folder"):
+        eps.train_eps(tiny_config("eps_sac", tmp_path / "done", "logger=wandb", "overwrite=true"))
+    assert sorted(p.name for p in (tmp_path / "done").iterdir()) == sorted([*before, "wandb"])
 
 
 def test_the_query_table_samples_evenly_and_names_answers() -> None:

@@ -74,13 +74,13 @@ def comparisons(human: SyntheticHuman, episodes: TensorDictBase, sac_run: str | 
                 expected_run: str | Path | None = None) -> dict[str, float]:
     """Measures against other runs' saved episodes: a SAC run (win rate, path distance) and a
     human-expected run (path distance to the paths she expects, in her believed world)."""
-    return her_measures(human, sac_run, expected_run, explicable=False)(episodes)
+    return her_measures(human, sac_run, expected_run, include_explicability=False)(episodes)
 
 
 def her_measures(human: SyntheticHuman, sac_run: str | Path | None = None,
                  expected_run: str | Path | None = None,
-                 explicable: bool = True) -> Callable[[TensorDictBase], dict[str, float]]:
-    """``episodes -> measures``: :func:`explicability` (unless ``explicable=False``) and the
+                 include_explicability: bool = True) -> Callable[[TensorDictBase], dict[str, float]]:
+    """``episodes -> measures``: :func:`explicability` (unless ``include_explicability=False``) and the
     :func:`comparisons` with the runs given, whose episodes are read once, here (a run measures
     its episodes at every evaluation)."""
     sac = load_trajectories(run_folder(sac_run) / "eval_trajectories.pt") if sac_run else None
@@ -90,7 +90,7 @@ def her_measures(human: SyntheticHuman, sac_run: str | Path | None = None,
     expected_paths = episode_paths(expected) if expected is not None else None
 
     def measure(episodes: TensorDictBase) -> dict[str, float]:
-        out = explicability(human, episodes) if explicable else {}
+        out = explicability(human, episodes) if include_explicability else {}
         if sac is not None:
             out["win_rate_vs_sac"] = win_rate(human, episodes, sac)
             out["path_distance_to_sac"] = path_distance(episode_paths(episodes), sac_paths)

@@ -28,7 +28,7 @@ from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer, Storage, TensorDictReplayBuffer
 
 from eps_torchrl.preferences.dataset import PreferenceDataset
-from eps_torchrl.preferences.models import preference_accuracy
+from eps_torchrl.preferences.models import her_scores_accuracy, preference_accuracy
 from eps_torchrl.preferences.preference_model import PreferenceModel, RewardFitter
 from eps_torchrl.preferences.queries import QuerySelector, recent_segment_buffer, sample_pairs, segment_buffer
 from eps_torchrl.transforms.reshaped_reward import SURROGATE, ReshapedReward
@@ -114,12 +114,15 @@ class QueryRound:
     """One round of queries as the learner saw it, handed to each of its ``on_round`` observers.
 
     ``answers`` are the answers that came in this round (people may answer earlier rounds
-    late); ``before`` and ``after`` are the model's ``P(first preferred)`` of each, before and
-    after the refit on them (``before`` is None until the model has been fitted once).
+    late), the dataset's answers ``first`` to ``first + len(answers) - 1`` (as saved in
+    ``preferences.npz``); ``before`` and ``after`` are the model's ``P(first preferred)`` of
+    each, before and after the refit on them (``before`` is None until the model has been
+    fitted once).
     """
 
     frames: int
     answers: PreferenceDataset
+    first: int
     before: torch.Tensor | None
     after: torch.Tensor | None
 
@@ -182,8 +185,9 @@ class PreferenceLearner:
         metrics["prefs/labelled"] = float(len(self.dataset))
         return metrics
 
-    def query_and_fit(self, seed: int) -> dict[str, float]:
-        """One round: sample candidates, select, ask, refit the model on every answer so far."""
+    def query_and_fit(self, frames: int) -> dict[str, float]:
+        """One round at ``frames`` collected (it seeds the fit): sample candidates, select, ask,
+        refit the model on every answer so far."""
         s = self.schedule
         candidates = self.sampler.sample(s.candidates)
         m = min(s.pairs_per_query, s.queries - self.asked)
@@ -191,20 +195,34 @@ class PreferenceLearner:
             chosen = candidates[self.selector(candidates, m)]
         else:  # nothing learned yet: any pairs are as informative as others
             chosen = candidates[:m]
-        new = self.labeler.answer(chosen)
+        new, first = self.labeler.answer(chosen), len(self.dataset)
         self.dataset.extend(new)
         self.asked += m
         before = self._predict(new) if self.model.fitted else None
         if len(self.dataset) == 0 or bool(self.dataset.skipped.all()):
-            self._tell(QueryRound(seed, new, before, None))
+            self._tell(QueryRound(frames, new, first, before, None))
             return {}  # no usable answer yet (people labelling asynchronously)
         pairs, labels = self.dataset.trainable()
         pairs = self.model.prepare(pairs)
-        losses = self.fitter(self.model, pairs, labels, seed=seed)
+        losses = self.fitter(self.model, pairs, labels, seed=frames)
         with torch.no_grad():
             self.last_accuracy = preference_accuracy(self.model.logits(pairs), labels)
-        self._tell(QueryRound(seed, new, before, self._predict(new)))
+        self._tell(QueryRound(frames, new, first, before, self._predict(new)))
         return {"prefs/reward_loss": losses[-1], "prefs/train_accuracy": self.last_accuracy}
+
+    def held_out_accuracy(self, labeler: Any, pairs: int) -> dict[str, float | None]:
+        """The model's accuracy on ``pairs`` fresh pairs of the whole buffer answered by
+        ``labeler`` (a fresh copy of her; it needs ``label``), and her own scores' accuracy on
+        them (the ceiling her noise sets); None before the model is fitted."""
+        if self.model is None or not self.model.fitted:
+            return {"preference_accuracy": None, "preference_accuracy_her_scores": None}
+        held_out = self.sampler.sample_buffer(pairs)
+        answers = labeler.label(held_out)
+        keep = ~answers["skipped"]
+        with torch.no_grad():
+            accuracy = preference_accuracy(self.model.logits(held_out[keep]), answers["label"][keep])
+        return {"preference_accuracy": accuracy,
+                "preference_accuracy_her_scores": her_scores_accuracy(answers[keep])}
 
     def _predict(self, answers: PreferenceDataset) -> torch.Tensor | None:
         """The model's ``P(first preferred)`` of ``answers``' pairs, for the round's observers
@@ -216,8 +234,9 @@ class PreferenceLearner:
             return torch.sigmoid(logits.reshape(len(answers), -1).mean(1)).cpu()  # the ensemble's mean logit
 
     def _tell(self, round_: QueryRound) -> None:
-        for observer in self.on_round:
-            observer(round_)
+        with untouched_rng():  # observers log; they never move what training draws from
+            for observer in self.on_round:
+                observer(round_)
 
     # ------------------------------------------------------------------ checkpoint support
     def state_dict(self) -> dict[str, Any]:

@@ -104,9 +104,14 @@ RECIPES = {"sac": "sac", "expected": "sac", "drlhp": "drlhp", "eps": "eps_sac", 
            "eps_unbiased": "eps_sac", "policy_shaping": "policy_shaping"}
 
 
+def grid_name(root: Path) -> str:
+    """A grid's name: its folder's (``<out>`` of ``<out>/runs``), which names its W&B groups."""
+    return Path(root).parent.name or "grid"
+
+
 def wandb_group(run: Run, run_dir: Path) -> str:
-    """The W&B group of a grid run: the grid's folder name and the domain (``reproduce-d1``)."""
-    return f"{run_dir.parent.parent.name or 'grid'}-{run.domain}"
+    """The W&B group of a grid run: the grid's name and the domain (``reproduce-d1``)."""
+    return f"{grid_name(run_dir.parent)}-{run.domain}"
 
 
 def command(run: Run, run_dir: Path, logger: str = "csv") -> list[str]:

@@ -63,11 +63,30 @@ def flat_config(config: dict, prefix: str = "") -> dict:
     return out
 
 
+def job_type(config: dict) -> str | None:
+    """The method, with EPS's variants told apart as the grid names them: ``eps_oracle`` (the
+    exact ``u_H``) and ``eps_unbiased`` (her belief is the true dynamics)."""
+    method = config.get("method")
+    if method == "eps" and config.get("oracle"):
+        return "eps_oracle"
+    if method == "eps" and (config.get("human") or {}).get("kind") == "unbiased":
+        return "eps_unbiased"
+    return method
+
+
+def run_name(config: dict, domain: str) -> str:
+    """A run's display name: its job type, domain, lambda (where it has one) and seed,
+    ``eps-d1-lam1-seed0``."""
+    lam = config.get("lam")
+    return "-".join([str(job_type(config)), domain, *([f"lam{lam:g}"] if lam is not None else []),
+                     f"seed{config.get('seed')}"])
+
+
 def run_identity(config: dict, domain: str, default_group: str | None = None) -> dict:
     """A run's W&B identity from its resolved config: the flat config (``domain`` as its name,
-    the layout under ``domain_spec.*``), ``group`` (``logger.group``, else ``default_group``, else
-    the domain), ``job_type`` (the method) and ``tags`` (the human, the oracle, the world,
-    ``logger.tags``)."""
+    the layout under ``domain_spec.*``), ``name`` (:func:`run_name`), ``group``
+    (``logger.group``, else ``default_group``, else the domain), ``job_type``
+    (:func:`job_type`) and ``tags`` (the human, the oracle, the world, ``logger.tags``)."""
     logger = config.get("logger") or {}
     flat = flat_config({k: v for k, v in config.items() if k != "domain"})
     flat.update(flat_config({"domain_spec": config.get("domain") or {}}), domain=domain)
@@ -76,8 +95,15 @@ def run_identity(config: dict, domain: str, default_group: str | None = None) ->
     tags += ["oracle"] if config.get("oracle") else []
     tags += [f"world={config['world']}"] if config.get("world", "agent") != "agent" else []
     tags += [str(t) for t in logger.get("tags") or []]
-    return {"config": flat, "group": logger.get("group") or default_group or domain,
-            "job_type": config.get("method"), "tags": tags}
+    return {"config": flat, "name": run_name(config, domain), "job_type": job_type(config), "tags": tags,
+            "group": logger.get("group") or default_group or domain}
+
+
+def finish_logger(logger: Logger | None, exit_code: int = 0) -> None:
+    """Finishes a W&B run (flushes and closes its files; ``exit_code`` 1 marks it failed). In one
+    process (a stacked group, a hydra sweep) an unfinished run stays open beside the next."""
+    if isinstance(logger, WandbLogger):
+        logger.experiment.finish(exit_code=exit_code)
 
 
 def wandb_run_id(logger: Logger | None) -> str | None:

@@ -48,6 +48,10 @@ from eps_torchrl.utils.rng import untouched_rng
 RESUME_FREE = {"sac": ("updater", "bf16"), "preferences": ("bf16",)}
 
 
+# A measure run at every evaluation: (the evaluation's episodes, frames so far) -> metrics
+EvaluationHook = Callable[[TensorDictBase, int], dict[str, float]]
+
+
 @dataclass
 class LoopSettings:
     """Budget and schedule of one run (all counts in env frames)."""
@@ -133,7 +137,7 @@ class Run:
     log: MetricLog = field(default_factory=lambda: MetricLog(None))
     preferences: Any = None
     config: dict = field(default_factory=dict)
-    on_evaluation: list[Callable[[TensorDictBase, int], dict[str, float]]] = field(default_factory=list)
+    on_evaluation: list[EvaluationHook] = field(default_factory=list)
     frames: int = 0
     updates: int = 0
     wall_seconds: float = 0.0

@@ -48,7 +48,7 @@ def staged_in(folder: Path) -> Iterator[None]:
     user's home, where an offline run's tables would sit apart from the run and pile up over a
     grid). W&B reads the variable at each call and has no per-run setting, so it points into the
     run's own ``wandb/`` folder for the call, unless the user set it."""
-    if os.environ.get(DATA_DIR):
+    if DATA_DIR in os.environ:
         yield
         return
     os.environ[DATA_DIR] = str(folder.resolve())
@@ -95,7 +95,7 @@ class EvaluationFigure:
 
     def __call__(self, episodes: TensorDictBase, frames: int) -> dict[str, float]:
         if is_wandb(self.logger):
-            name = getattr(self.logger, "exp_name", None) or self.name  # the run's name: eps-d1-seed0
+            name = getattr(self.logger, "exp_name", None) or self.name  # the run's name: eps-d1-lam1-seed0
             figure = self.figure(episodes, f"{name} at {frames:,} frames")
             if figure is not None:
                 log_figure(self.logger, "eval/paths", figure, frames)
@@ -115,9 +115,10 @@ def answer_name(label: float, skipped: bool) -> str:
 class QueryRoundTable:
     """Logs a sample of each query round as a ``wandb.Table`` (``prefs/round``, charted by frames).
 
-    Its columns: frames, the pair's index in the dataset, a picture of the two segments (where
-    ``picture(first, second)``, a domain's ``pair_picture``, draws one), each segment's start and
-    end, her answer, who answered, and the model's ``P(first)`` before and after the round's refit.
+    Its columns: frames, the pair's index in the dataset (``preferences.npz``), a picture of the
+    two segments and each one's start and end (where ``picture(first, second)``, a domain's
+    ``pair_picture``, draws one), her answer, who answered, and the model's ``P(first)`` before
+    and after the round's refit.
     """
 
     COLUMNS = ("frames", "pair", "picture", "first", "second", "answer", "annotator", "model_before",
@@ -128,7 +129,6 @@ class QueryRoundTable:
         if sample < 1:
             raise ValueError(f"sample={sample} is not allowed; allowed: >= 1")
         self.logger, self.picture, self.sample = logger, picture, sample
-        self.logged = 0  # pairs logged so far (the next round's pair indices follow them)
 
     @property
     def active(self) -> bool:
@@ -141,23 +141,22 @@ class QueryRoundTable:
         import wandb
 
         answers, n = round_.answers, len(round_.answers)
-        first_pair = self.logged
-        self.logged += n
         if n == 0:
             return
         rows = []
         for i in sample_indices(n, self.sample):
-            first, second = (segment_ends(answers.pairs[i, j]) for j in (0, 1))
-            row = {"frames": round_.frames, "pair": first_pair + i, "first": first, "second": second,
+            row = {"frames": round_.frames, "pair": round_.first + i,
                    "answer": answer_name(answers.labels[i], bool(answers.skipped[i])),
                    "annotator": answers.annotator_of(i),
                    "model_before": None if round_.before is None else round(float(round_.before[i]), 3),
                    "model_after": None if round_.after is None else round(float(round_.after[i]), 3)}
             picture = self.picture(*segment_points(answers.pairs[i])) if self.picture is not None else None
-            row["picture"] = wandb.Image(picture) if picture is not None else None
+            if picture is not None:  # segments are positions on a map: draw them, name their ends
+                row["picture"] = wandb.Image(picture)
+                row["first"], row["second"] = (segment_ends(answers.pairs[i, j]) for j in (0, 1))
             rows.append(row)
-        # the picture column only where the domain draws pairs (driving segments are no map)
-        columns = [c for c in self.COLUMNS if c != "picture" or any(r["picture"] is not None for r in rows)]
+        # the map's columns only where the domain draws pairs (driving segments are kinematics)
+        columns = [c for c in self.COLUMNS if all(c in r for r in rows)]
         table = wandb.Table(columns=columns, data=[[row[c] for c in columns] for row in rows])
         log_media(self.logger, {"prefs/round": table}, round_.frames)
 

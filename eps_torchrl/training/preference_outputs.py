@@ -11,7 +11,8 @@ from omegaconf import DictConfig, OmegaConf
 from eps_torchrl.envs.domain import Domain
 from eps_torchrl.preferences.learner import PreferenceLearner
 from eps_torchrl.training.factories import WEB_KINDS
-from eps_torchrl.training.progress import HELD_OUT_FINAL, held_out_accuracy
+
+HELD_OUT_FINAL = 1000  # fresh pairs eval.json's preference accuracy is measured on
 
 # Monte-Carlo draws of the oracle's u_H per transition. It is computed once, when the transition
 # enters the buffer (not on every sample), so many draws cost little and leave little noise in r~.
@@ -46,9 +47,9 @@ def human_settings(cfg: DictConfig) -> dict[str, Any]:
     }
 
 
-def fresh_labeler(domain: Domain, cfg: DictConfig) -> Callable[[int], Any] | None:
-    """``offset -> a fresh copy of her`` (seeded ``seed + 10_000 + offset``) for held-out answers,
-    or None when people label (there is no held-out oracle for people)."""
+def held_out_labelers(domain: Domain, cfg: DictConfig) -> Callable[[int], Any] | None:
+    """A maker of fresh copies of her for held-out answers, ``offset -> labeler`` (seeded
+    ``seed + 10_000 + offset``), or None when people label (there is no held-out oracle for people)."""
     if cfg.human.kind in WEB_KINDS:
         return None
     human, base = human_settings(cfg), cfg.seed + 10_000
@@ -69,9 +70,9 @@ def preference_results(learner: PreferenceLearner, domain: Domain, her: Any, cfg
         extra["bound_steps"] = shaping.bound_steps
     if len(learner.dataset):
         learner.dataset.save(run_dir / "preferences.npz")
-    fresh = fresh_labeler(domain, cfg)
+    fresh = held_out_labelers(domain, cfg)
     if fresh is not None:
-        extra.update(held_out_accuracy(learner, fresh(0), HELD_OUT_FINAL))
+        extra.update(learner.held_out_accuracy(fresh(0), HELD_OUT_FINAL))
     return extra
 
 

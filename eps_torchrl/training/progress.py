@@ -11,21 +11,17 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import torch
 from tensordict import TensorDictBase
 from torchrl.record.loggers import Logger
 
 from eps_torchrl.envs.domain import Domain
 from eps_torchrl.preferences.learner import PreferenceLearner
-from eps_torchrl.preferences.models import her_scores_accuracy, preference_accuracy
+from eps_torchrl.training.loop import EvaluationHook
 from eps_torchrl.training.media import EvaluationFigure
 
-EvaluationHook = Callable[[TensorDictBase, int], dict[str, float]]
-
-# Fresh pairs the model's held-out accuracy is measured on at each evaluation (the final one
-# uses HELD_OUT_FINAL). Fewer than at the end: it runs at every evaluation.
+# Fresh pairs the model's held-out accuracy is measured on at each evaluation (eval.json's uses
+# 1,000). Fewer than at the end: it runs at every evaluation.
 HELD_OUT_PROGRESS = 256
-HELD_OUT_FINAL = 1000
 
 
 def episode_hook(measure: Callable[[TensorDictBase], dict[str, float]]) -> EvaluationHook:
@@ -33,35 +29,22 @@ def episode_hook(measure: Callable[[TensorDictBase], dict[str, float]]) -> Evalu
     return lambda episodes, frames: measure(episodes)
 
 
-def held_out_accuracy(learner: PreferenceLearner, labeler: Any, pairs: int) -> dict[str, float | None]:
-    """The model's accuracy on ``pairs`` fresh pairs of the whole buffer answered by ``labeler``
-    (a fresh copy of her), and her own scores' accuracy on them; None before the model is fitted."""
-    if learner.model is None or not learner.model.fitted:
-        return {"preference_accuracy": None, "preference_accuracy_her_scores": None}
-    held_out = learner.sampler.sample_buffer(pairs)
-    answers = labeler.label(held_out)
-    keep = ~answers["skipped"]
-    with torch.no_grad():
-        accuracy = preference_accuracy(learner.model.logits(held_out[keep]), answers["label"][keep])
-    return {"preference_accuracy": accuracy,
-            "preference_accuracy_her_scores": her_scores_accuracy(answers[keep])}
-
-
 class PreferenceProgress:
     """The preference learner's state at an evaluation: ``lam``, answers so far (and skipped),
-    the normaliser's ``u^_H`` statistics, and the model's held-out accuracy.
+    the normaliser's statistics (``u^_H``'s mean and std, mapped onto the task reward's), and the
+    model's held-out accuracy.
 
     Args:
         learner: the run's preference learner.
-        fresh_labeler: ``offset -> labeler``, a fresh copy of her for held-out answers (each
-            evaluation's is ``fresh_labeler(frames)``), or None where there is none (people
+        held_out_labelers: ``offset -> labeler``, a fresh copy of her for held-out answers (each
+            evaluation's is ``held_out_labelers(frames)``), or None where there is none (people
             label: no held-out oracle).
         pairs: held-out pairs per evaluation.
     """
 
-    def __init__(self, learner: PreferenceLearner, fresh_labeler: Callable[[int], Any] | None,
+    def __init__(self, learner: PreferenceLearner, held_out_labelers: Callable[[int], Any] | None,
                  pairs: int = HELD_OUT_PROGRESS) -> None:
-        self.learner, self.fresh_labeler, self.pairs = learner, fresh_labeler, pairs
+        self.learner, self.held_out_labelers, self.pairs = learner, held_out_labelers, pairs
 
     def __call__(self, episodes: TensorDictBase, frames: int) -> dict[str, float]:
         learner, norm = self.learner, self.learner.shaping.normalizer
@@ -69,10 +52,10 @@ class PreferenceProgress:
             "lam": learner.shaping.lam, "answers": float(len(learner.dataset)),
             "answers_skipped": float(learner.dataset.skipped.sum()), "asked": float(learner.asked),
             "u_mean": norm.u_mean.item(), "u_std": norm.u_std.item(),
-            "u_target_mean": norm.r_mean.item(), "u_target_std": norm.r_std.item(),
+            "task_reward_mean": norm.r_mean.item(), "task_reward_std": norm.r_std.item(),
         }
-        if self.fresh_labeler is not None and learner.model is not None and learner.model.fitted:
-            found = held_out_accuracy(learner, self.fresh_labeler(frames), self.pairs)
+        if self.held_out_labelers is not None and learner.model is not None and learner.model.fitted:
+            found = learner.held_out_accuracy(self.held_out_labelers(frames), self.pairs)
             out.update({k: v for k, v in found.items() if v is not None})
         return out
 
@@ -80,7 +63,7 @@ class PreferenceProgress:
 def evaluation_hooks(domain: Domain, logger: Logger | None,
                      measure: Callable[[TensorDictBase], dict[str, float]] | None = None,
                      learner: PreferenceLearner | None = None,
-                     fresh_labeler: Callable[[int], Any] | None = None) -> list[EvaluationHook]:
+                     held_out_labelers: Callable[[int], Any] | None = None) -> list[EvaluationHook]:
     """A recipe's ``Run.on_evaluation``: the domain's measures and ``measure`` of the episodes,
     the learner's :class:`PreferenceProgress` (preference recipes) and, for W&B, the path figure."""
     def episodes_measured(episodes: TensorDictBase) -> dict[str, float]:
@@ -88,6 +71,6 @@ def evaluation_hooks(domain: Domain, logger: Logger | None,
 
     hooks = [episode_hook(episodes_measured)]
     if learner is not None:
-        hooks.append(PreferenceProgress(learner, fresh_labeler))
+        hooks.append(PreferenceProgress(learner, held_out_labelers))
     hooks.append(EvaluationFigure(domain.evaluation_figure, logger, domain.name.upper()))
     return hooks

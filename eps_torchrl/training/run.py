@@ -32,10 +32,10 @@ from eps_torchrl.evaluation.plots import save_learning_curves
 from eps_torchrl.evaluation.rollouts import episode_metrics, load_trajectories, run_episodes
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
 from eps_torchrl.training.config import ConfigError, resolved_updater, validate
-from eps_torchrl.training.loggers import make_logger, run_identity
+from eps_torchrl.training.loggers import finish_logger, make_logger, run_identity
 from eps_torchrl.training.loop import Evaluator, LoopSettings, Run
 from eps_torchrl.training.media import log_final_figures
-from eps_torchrl.training.run_folder import check_logger_folder, claim_run_dir, write_config
+from eps_torchrl.training.run_folder import claim_run_dir, write_config
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
 from eps_torchrl.utils.atomic import AtomicWriteError, atomic_write
 from eps_torchrl.utils.cpu import resolve_bf16, usable_cores
@@ -79,6 +79,9 @@ class BuiltRun:
         try:
             self.resume_if_asked()
             train(self.run)
+        except BaseException:
+            finish_logger(self.setup.logger, exit_code=1)  # a refused resume or a failure: close its W&B run
+            raise
         finally:
             self.close()
         return self.finish()
@@ -99,8 +102,7 @@ def prepare_run(cfg: DictConfig, schema: type | None = None) -> RunSetup:
     checkpoint = load_checkpoint(cfg.resume) if cfg.resume else None
     # nothing is written before here: a refused config or checkpoint leaves the folder as it was
     run_dir = claim_run_dir(cfg.run_dir, resume=cfg.resume if checkpoint is not None else None,
-                            overwrite=cfg.overwrite)
-    check_logger_folder(run_dir, cfg.logger.backend)
+                            overwrite=cfg.overwrite, logger_backend=cfg.logger.backend)
     config = OmegaConf.to_container(cfg, resolve=True)
     write_config(run_dir, config)
     torch.set_num_threads(cfg.threads or usable_cores())
@@ -109,7 +111,7 @@ def prepare_run(cfg: DictConfig, schema: type | None = None) -> RunSetup:
     seed_everything(cfg.seed)
     identity = run_identity(config, domain.name, default_group=sweep_group(domain.name))
     logger = make_logger(
-        cfg.logger.backend, run_dir, exp_name=f"{cfg.method}-{domain.name}-seed{cfg.seed}",
+        cfg.logger.backend, run_dir, exp_name=identity["name"],
         project=cfg.logger.project, mode=cfg.logger.mode, config=identity["config"],
         run_id=checkpoint.get("logger_id") if checkpoint else None, group=identity["group"],
         job_type=identity["job_type"], tags=identity["tags"],
@@ -213,9 +215,7 @@ def write_results(
     if setup.logger is not None:
         for key in ("return_mean", "success_rate", "failure_rate"):
             setup.logger.log_scalar(f"final/{key}", float(metrics[key]), step=step)
-        experiment = getattr(setup.logger, "experiment", None)
-        if hasattr(experiment, "finish"):
-            experiment.finish()
+        finish_logger(setup.logger)
     return result
 
 
@@ -297,6 +297,7 @@ def config_folders(argv: list[str]) -> list[Path]:
 def cli_main(main: Callable[[], None], argv: list[str] | None = None) -> None:
     """A recipe's ``__main__``: a YAML file that does not parse is refused in one line before
     hydra composes the config (hydra reports it as a long stack trace); then ``main()``."""
+    REFUSED_JOBS.clear()  # a sweep's refusals are this command's only
     problem = broken_yaml(config_folders(sys.argv[1:] if argv is None else argv))
     if problem:
         print(f"error: {problem}", file=sys.stderr)

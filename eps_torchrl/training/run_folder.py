@@ -34,16 +34,18 @@ class RunFolderError(ConfigError):
     """A run folder that cannot be used as asked (one line: what is there, and what is allowed)."""
 
 
-def claim_run_dir(run_dir: str | Path, *, resume: str | Path | None, overwrite: bool) -> Path:
+def claim_run_dir(run_dir: str | Path, *, resume: str | Path | None, overwrite: bool,
+                  logger_backend: str = "none") -> Path:
     """Makes ``run_dir`` this run's: refuses a folder holding a run unless ``resume`` is a
-    checkpoint inside it or ``overwrite`` is set, clears the old outputs on ``overwrite``,
-    removes stale temporaries; returns the folder."""
+    checkpoint inside it or ``overwrite`` is set, or whose logger folder cannot be written;
+    clears the old outputs on ``overwrite``, removes stale temporaries; returns the folder."""
     text = str(run_dir).strip()
     if not text:
         raise RunFolderError("run_dir='' is not allowed; allowed: a folder path (where the run writes)")
     folder = Path(text)
     if folder.exists() and not folder.is_dir():
         raise RunFolderError(f"run_dir={text} is a file; allowed: a folder (existing or new)")
+    check_logger_folder(folder, logger_backend)  # before anything is removed or written
     held = [name for name in HOLDS_A_RUN if (folder / name).is_file()]
     # resuming this folder's own run continues it; a checkpoint from elsewhere would replace it
     its_own = resume is not None and Path(resume).resolve().is_relative_to(folder.resolve())
@@ -90,12 +92,17 @@ def check_writable(folder: Path, what: str | None = None, allowed: str = "a fold
 
 
 def check_logger_folder(run_dir: Path, backend: str) -> None:
-    """The W&B logger writes (and stages its tables) in ``run_dir/wandb``: refused in one line
-    before training if that cannot be written, rather than by W&B's stack trace after."""
-    if backend == "wandb":
-        folder = Path(run_dir) / "wandb"
-        check_writable(folder, what=f"logger.backend=wandb writes to {folder}, which",
-                       allowed="a run_dir whose wandb/ folder you can write to, or logger.backend=csv|none")
+    """The W&B logger writes (and stages its tables) in ``run_dir/wandb``: an existing one that
+    cannot be written is refused in one line, creating nothing, rather than by W&B's stack trace
+    after training started (a new one is made in a folder checked writable)."""
+    folder = Path(run_dir) / "wandb"
+    if backend != "wandb" or not (folder.exists() or folder.is_symlink()):
+        return
+    what, allowed = (f"logger=wandb writes to {folder}, which",
+                     "a run_dir whose wandb/ folder you can write to, or logger=csv or logger=none")
+    if not folder.is_dir():
+        raise RunFolderError(f"{what} cannot be written (it is not a folder); allowed: {allowed}")
+    check_writable(folder, what=what, allowed=allowed)
 
 
 def remove_stale_temporaries(folder: Path, pattern: str = TEMPORARY) -> list[Path]:

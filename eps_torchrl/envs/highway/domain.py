@@ -11,6 +11,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import torch
+from tensordict import TensorDictBase
+
 ROAD_NAMES = ("dry", "sleet")
 SCENARIO_KEYS = (
     "lanes_count", "vehicles_count", "duration", "policy_frequency", "simulation_frequency", "ego_lane",
@@ -177,8 +180,8 @@ class DrivingDomain:
     def save_believed_figures(self, run_dir: Path, episodes) -> None:
         return None  # the dry road's drives are kept in expected_trajectories.pt; no map to draw
 
-    def evaluation_figure(self, episodes, title: str) -> None:
+    def evaluation_figure(self, episodes: TensorDictBase, title: str) -> None:
         return None  # a drive is a GIF (rendered once, at the end: it costs seconds), not a map
 
-    def pair_picture(self, first, second) -> None:
+    def pair_picture(self, first: torch.Tensor, second: torch.Tensor) -> None:
         return None  # segments are kinematics, not positions on a map
