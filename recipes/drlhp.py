@@ -56,6 +56,7 @@ from eps_torchrl.training.run import (
     run_cli,
     sac_settings,
 )
+from eps_torchrl.transforms import LambdaSchedule
 from eps_torchrl.utils.cpu import resolve_bf16, warn_if_bf16_is_slow
 
 register_schema()
@@ -105,7 +106,8 @@ def build(cfg: DictConfig) -> BuiltRun:
         schedule=QuerySchedule(queries=p.queries, pairs_per_query=p.pairs_per_query, candidates=p.candidates,
                                query_every=p.query_every, start_after=p.start_after,
                                normalizer_samples=p.normalizer_samples),
-        on_round=[QueryRoundTable(setup.logger, picture=domain.pair_picture)])  # a sample of each round, to W&B
+        on_round=[QueryRoundTable(setup.logger, picture=domain.pair_picture)],  # a sample of each round, to W&B
+        lam_schedule=LambdaSchedule(cfg.lam, cfg.lam_schedule, cfg.lam_warmup, cfg.lam_warmup_shape))
 
     # The collector, and the run: what the loop steps and the checkpoint holds. Each evaluation
     # also measures her S_H, the learner's state (lam, answers, u^_H statistics, held-out

@@ -10,11 +10,12 @@ A :class:`PreferenceLearner` is built from swappable stages, each with one job:
 - a :class:`~eps_torchrl.preferences.preference_model.RewardFitter` fits it to all answers.
 
 Call :meth:`PreferenceLearner.step` after each collected batch has gone into the buffer. In
-order it (1) fits ``T^_A`` on fresh transitions (expectation model, after ``start_after``), and
-every ``query_every`` frames (2) asks a round of queries (uniform picks until the model has
-answers, then the selector's), (3) refits the model on every answer so far, (4) recomputes the
-``u`` stored with every transition (``shaping.refresh``) and (5) refits the reward normaliser
-on a raw (unshaped) sample. With no model (the oracle's exact ``u_H``) only step 5 runs.
+order it (0) sets ``shaping.lam`` from its lambda schedule, if it has one, (1) fits ``T^_A`` on
+fresh transitions (expectation model, after ``start_after``), and every ``query_every`` frames
+(2) asks a round of queries (uniform picks until the model has answers, then the selector's),
+(3) refits the model on every answer so far, (4) recomputes the ``u`` stored with every
+transition (``shaping.refresh``) and (5) refits the reward normaliser on a raw (unshaped)
+sample. With no model (the oracle's exact ``u_H``) only steps 0 and 5 run.
 """
 
 from __future__ import annotations
@@ -143,13 +144,16 @@ class PreferenceLearner:
         on_round: observers of each round (``QueryRound -> None``), e.g. the W&B table of
             ``eps_torchrl.training.media``; the model's predictions they get are computed only
             for observers whose ``active`` is not False.
+        lam_schedule: ``frames -> lambda`` (``eps_torchrl.transforms.LambdaSchedule``), set on
+            ``shaping`` at every step; None keeps ``shaping.lam`` as it is.
     """
 
     def __init__(self, buffer: ReplayBuffer, shaping: ReshapedReward, labeler: Labeler,
                  model: PreferenceModel | None, sampler: SegmentSampler, selector: QuerySelector | None,
                  fitter: RewardFitter | None, schedule: QuerySchedule,
                  dataset: PreferenceDataset | None = None,
-                 on_round: Sequence[Callable[[QueryRound], None]] = ()) -> None:
+                 on_round: Sequence[Callable[[QueryRound], None]] = (),
+                 lam_schedule: Callable[[int], float] | None = None) -> None:
         if model is not None and fitter is None:
             raise ValueError("a PreferenceLearner with a model needs fitter=RewardFitter(...)")
         self.shaping, self.labeler, self.model, self.sampler = shaping, labeler, model, sampler
@@ -163,6 +167,7 @@ class PreferenceLearner:
         self.next_query = schedule.start_after
         self.last_accuracy = float("nan")
         self.on_round = [o for o in on_round if getattr(o, "active", True)]
+        self.lam_schedule = lam_schedule
 
     @property
     def storage(self) -> Storage:
@@ -171,6 +176,8 @@ class PreferenceLearner:
     def step(self, batch: TensorDictBase, frames: int) -> dict[str, float]:
         """Runs after ``batch`` went into the buffer, ``frames`` collected so far; returns metrics."""
         s, metrics = self.schedule, {}
+        if self.lam_schedule is not None:  # the lambda the next SAC updates reshape with
+            self.shaping.lam = float(self.lam_schedule(frames))
         self.sampler.extend(batch)
         wanted = self.model.transitions_per_observe if self.model is not None else 0
         if wanted and frames >= s.start_after:  # fresh transitions for every T^_A step

@@ -20,6 +20,7 @@ from eps_torchrl.envs.layout import LayoutError
 from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
+from eps_torchrl.transforms.lambda_schedule import LambdaSchedule
 from eps_torchrl.transforms.reshaped_reward import BOUNDS, SPREADS, STEPS
 from eps_torchrl.utils.cpu import BF16_MODES
 
@@ -230,6 +231,10 @@ class PreferenceRecipeConfig(RecipeConfig):
     """Recipes that learn from a human: EPS and DRLHP."""
 
     lam: float = 1.0  # the reconciliation knob lambda >= 0
+    # lambda over training: constant | warmup (0 at frame 0 up to lam at frame lam_warmup)
+    lam_schedule: str = "constant"
+    lam_warmup: int = 0  # the warm-up's length in frames (lam_schedule=warmup; 1 to frames)
+    lam_warmup_shape: str = "linear"  # linear | cosine (a half cosine: slow start, slow end)
     # weight of r_A in r~ = task_weight * r_A + lam * u_norm: 1 for EPS, 0 for DRLHP (u alone)
     task_weight: float = 1.0
     human: HumanConfig = field(default_factory=HumanConfig)
@@ -379,6 +384,13 @@ def validate(cfg: DictConfig, schema: type | None = None) -> Domain:
     if preference:
         if not cfg.lam >= 0:
             raise ConfigError(f"lam={cfg.lam} is not allowed; allowed: lambda >= 0")
+        try:
+            LambdaSchedule(cfg.lam, cfg.lam_schedule, cfg.lam_warmup, cfg.lam_warmup_shape)
+        except ValueError as err:
+            raise ConfigError(str(err)) from err
+        if cfg.lam_warmup > cfg.frames:
+            raise ConfigError(f"lam_warmup={cfg.lam_warmup} is longer than the run (frames={cfg.frames}); "
+                              "allowed: 1 to frames")
         if not cfg.task_weight >= 0:
             raise ConfigError(f"task_weight={cfg.task_weight} is not allowed; allowed: >= 0 (1: EPS, 0: DRLHP)")
         if cfg.human.kind not in HUMAN_KINDS:

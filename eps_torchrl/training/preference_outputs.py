@@ -20,7 +20,8 @@ ORACLE_DRAWS = 1024
 
 # What a resumed run must share with its checkpoint. The labelling service's address and
 # token (human.web) may change between sittings; who labels may not.
-PREFERENCE_RESUME_KEYS = ("method", "domain", "seed", "lam", "task_weight", "oracle", "sac", "collect",
+PREFERENCE_RESUME_KEYS = ("method", "domain", "seed", "lam", "lam_schedule", "lam_warmup", "lam_warmup_shape",
+                          "task_weight", "oracle", "sac", "collect",
                           "preferences", "human.kind", "human.beta", "human.mistake_rate", "human.equal_margin",
                           "human.skip_threshold", "human.myopic_discount", "human.deterministic",
                           "human.belief", "human.web.db")
@@ -61,11 +62,14 @@ def preference_results(learner: PreferenceLearner, domain: Domain, her: Any, cfg
                        run_dir: Path) -> dict[str, Any]:
     """Saves the answers; measures the model on 1,000 fresh pairs answered by a fresh copy of her."""
     shaping = learner.shaping
-    extra: dict[str, Any] = {"lam": cfg.lam, "human": cfg.human.kind, "oracle": cfg.oracle,
+    extra: dict[str, Any] = {"lam": cfg.lam, "lam_schedule": cfg.lam_schedule, "human": cfg.human.kind,
+                             "oracle": cfg.oracle,
                              "bound": shaping.bound, "queries": len(learner.dataset),
                              "preference_accuracy": None, "preference_accuracy_her_scores": None,
                              "measured_with": her.name,
                              "preferences_bf16": bool(getattr(learner.fitter, "bf16", False))}
+    if cfg.lam_schedule != "constant":
+        extra.update(lam_warmup=cfg.lam_warmup, lam_warmup_shape=cfg.lam_warmup_shape)
     if shaping.bound != "none":
         extra["bound_steps"] = shaping.bound_steps
     if len(learner.dataset):

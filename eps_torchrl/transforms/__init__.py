@@ -1,5 +1,6 @@
 """Transforms: the reshaped reward computed at replay-buffer sample time."""
 
+from eps_torchrl.transforms.lambda_schedule import LambdaSchedule
 from eps_torchrl.transforms.reshaped_reward import (
     AffineRewardNormalizer,
     EnsembleMeanSurrogate,
@@ -8,4 +9,5 @@ from eps_torchrl.transforms.reshaped_reward import (
     ensemble_mean,
 )
 
-__all__ = ["AffineRewardNormalizer", "EnsembleMeanSurrogate", "ReshapedReward", "as_surrogate", "ensemble_mean"]
+__all__ = ["AffineRewardNormalizer", "EnsembleMeanSurrogate", "LambdaSchedule", "ReshapedReward",
+           "as_surrogate", "ensemble_mean"]

@@ -1,0 +1,59 @@
+"""Lambda over training: a warm-up from 0 to lambda (linear or half-cosine), set on the reshaped
+reward at every step, logged at every evaluation, and refused in one line when it cannot work."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import pytest
+from helpers import load_recipe, tiny_config
+
+from eps_torchrl.training.config import ConfigError
+from eps_torchrl.transforms import LambdaSchedule
+
+
+def test_a_warmup_rises_from_zero_to_lambda_and_stays() -> None:
+    linear = LambdaSchedule(2.0, "warmup", warmup=1000)
+    assert [linear(f) for f in (0, 250, 500, 1000, 5000)] == [0.0, 0.5, 1.0, 2.0, 2.0]
+    cosine = LambdaSchedule(2.0, "warmup", warmup=1000, shape="cosine")
+    assert cosine(0) == 0.0 and cosine(500) == pytest.approx(1.0) and cosine(1000) == 2.0
+    assert cosine(250) == pytest.approx(1.0 - math.cos(math.pi / 4)) and cosine(250) < linear(250)
+    assert [LambdaSchedule(3.0)(f) for f in (0, 10, 10**6)] == [3.0, 3.0, 3.0]
+
+
+@pytest.mark.parametrize("args, message", [
+    ((1.0, "ramp"), "lam_schedule='ramp' is not allowed; allowed: ['constant', 'warmup']"),
+    ((1.0, "warmup", 0), "lam_warmup=0 is not allowed with lam_schedule=warmup"),
+    ((1.0, "constant", 500), "lam_warmup=500 does nothing with lam_schedule=constant"),
+    ((1.0, "warmup", 10, "square"), "lam_warmup_shape='square' is not allowed; allowed: ['linear', 'cosine']"),
+    ((-1.0,), "lam=-1.0 is not allowed"),
+])
+def test_a_schedule_that_cannot_work_is_refused(args: tuple, message: str) -> None:
+    with pytest.raises(ValueError, match=re.escape(message)):
+        LambdaSchedule(*args)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["lam_schedule=warmup", "lam_warmup=601"], "lam_warmup=601 is longer than the run (frames=600)"),
+    (["lam_schedule=warmup"], "lam_warmup=0 is not allowed with lam_schedule=warmup"),
+    (["lam_schedule=cosine"], "lam_schedule='cosine' is not allowed"),
+])
+def test_a_bad_schedule_is_refused_in_one_line_before_anything_is_written(tmp_path: Path, overrides: list[str],
+                                                                           message: str) -> None:
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_recipe("eps_sac").train_eps(tiny_config("eps_sac", tmp_path / "run", *overrides))
+    assert not (tmp_path / "run").exists()
+
+
+def test_an_eps_run_warms_lambda_up_logs_it_and_resumes_on_the_same_schedule(tmp_path: Path) -> None:
+    eps = load_recipe("eps_sac")
+    found = eps.train_eps(tiny_config("eps_sac", tmp_path, "lam=2", "lam_schedule=warmup", "lam_warmup=400"))
+    assert found["lam"] == 2.0 and found["lam_schedule"] == "warmup" and found["lam_warmup"] == 400
+    curve = json.loads((tmp_path / "learning_curve.json").read_text())
+    assert [row["lam"] for row in curve] == [1.0, 2.0, 2.0]  # frames 200, 400, 600
+    with pytest.raises(Exception, match="lam_warmup=400 but this run has lam_warmup=200"):
+        eps.train_eps(tiny_config("eps_sac", tmp_path, "lam=2", "lam_schedule=warmup", "lam_warmup=200",
+                                  "frames=800", f"resume={tmp_path / 'checkpoints' / 'last.pt'}"))
