@@ -42,6 +42,7 @@ from eps_torchrl.training.preference_outputs import (
     PREFERENCE_RESUME_KEYS,
     held_out_labelers,
     human_settings,
+    lambda_schedule,
     preference_results,
     summary_line,
 )
@@ -56,7 +57,6 @@ from eps_torchrl.training.run import (
     run_cli,
     sac_settings,
 )
-from eps_torchrl.transforms import LambdaSchedule
 from eps_torchrl.utils.cpu import resolve_bf16, warn_if_bf16_is_slow
 
 register_schema()
@@ -107,7 +107,7 @@ def build(cfg: DictConfig) -> BuiltRun:
                                query_every=p.query_every, start_after=p.start_after,
                                normalizer_samples=p.normalizer_samples),
         on_round=[QueryRoundTable(setup.logger, picture=domain.pair_picture)],  # a sample of each round, to W&B
-        lam_schedule=LambdaSchedule(cfg.lam, cfg.lam_schedule, cfg.lam_warmup, cfg.lam_warmup_shape))
+        lam_schedule=lambda_schedule(cfg))  # lambda over training: constant, a warm-up, or held to a budget
 
     # The collector, and the run: what the loop steps and the checkpoint holds. Each evaluation
     # also measures her S_H, the learner's state (lam, answers, u^_H statistics, held-out

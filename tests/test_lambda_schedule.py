@@ -12,7 +12,7 @@ import pytest
 from helpers import load_recipe, tiny_config
 
 from eps_torchrl.training.config import ConfigError
-from eps_torchrl.transforms import LambdaSchedule
+from eps_torchrl.transforms import DualLambda, LambdaSchedule
 
 
 def test_a_warmup_rises_from_zero_to_lambda_and_stays() -> None:
@@ -25,7 +25,7 @@ def test_a_warmup_rises_from_zero_to_lambda_and_stays() -> None:
 
 
 @pytest.mark.parametrize("args, message", [
-    ((1.0, "ramp"), "lam_schedule='ramp' is not allowed; allowed: ['constant', 'warmup']"),
+    ((1.0, "ramp"), "lam_schedule='ramp' is not allowed; allowed: ['constant', 'warmup', 'auto']"),
     ((1.0, "warmup", 0), "lam_warmup=0 is not allowed with lam_schedule=warmup"),
     ((1.0, "constant", 500), "lam_warmup=500 does nothing with lam_schedule=constant"),
     ((1.0, "warmup", 10, "square"), "lam_warmup_shape='square' is not allowed; allowed: ['linear', 'cosine']"),
@@ -57,3 +57,65 @@ def test_an_eps_run_warms_lambda_up_logs_it_and_resumes_on_the_same_schedule(tmp
     with pytest.raises(Exception, match="lam_warmup=400 but this run has lam_warmup=200"):
         eps.train_eps(tiny_config("eps_sac", tmp_path, "lam=2", "lam_schedule=warmup", "lam_warmup=200",
                                   "frames=800", f"resume={tmp_path / 'checkpoints' / 'last.pt'}"))
+
+
+def test_a_dual_lambda_falls_below_the_budget_rises_above_it_and_stays_in_bounds() -> None:
+    dual = DualLambda(1.0, budget=0.05, reference=100.0)
+    assert dual.target == pytest.approx(95.0) and dual(0) == 1.0
+    seen = dual.observe(90.0)  # 5 below the target: one budget's width, the full step down
+    assert seen["lam_slack"] == pytest.approx(-5.0) and dual.lam == pytest.approx(math.exp(-0.5))
+    dual.observe(97.5)  # half a budget above: half a step up
+    assert dual.lam == pytest.approx(math.exp(-0.25))
+    for _ in range(50):
+        dual.observe(-1000.0)
+    assert dual.lam == pytest.approx(0.01)  # lam_min
+    for _ in range(50):
+        dual.observe(1000.0)
+    assert dual.lam == pytest.approx(10.0)  # lam_max
+    again = DualLambda(1.0, budget=0.05, reference=100.0)
+    again.load_state_dict(dual.state_dict())
+    assert again(123) == 10.0
+
+
+@pytest.mark.parametrize("args, message", [
+    ((1.0, 0.0, 100.0), "lam_budget=0.0 is not allowed; allowed: a share of the reference return in (0, 1)"),
+    ((1.0, 1.5, 100.0), "lam_budget=1.5 is not allowed"),
+    ((1.0, 0.03, -5.0), "the reference return -5.0 is not allowed for lam_schedule=auto"),
+])
+def test_a_dual_lambda_that_cannot_work_is_refused(args: tuple, message: str) -> None:
+    with pytest.raises(ValueError, match=re.escape(message)):
+        DualLambda(*args)
+
+
+@pytest.fixture
+def sac_run(tmp_path: Path) -> Path:
+    """A finished tiny SAC run whose eval.json says return 10 (tiny runs never reach the goal)."""
+    folder = tmp_path / "sac"
+    load_recipe("sac").train_sac(tiny_config("sac", folder, "logger=none"))
+    result = json.loads((folder / "eval.json").read_text())
+    (folder / "eval.json").write_text(json.dumps({**result, "return_mean": 10.0}))
+    return folder
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["lam_schedule=auto"], "lam_budget=0.0 is not allowed with lam_schedule=auto; allowed: the share"),
+    (["lam_schedule=auto", "lam_budget=1.2"], "lam_budget=1.2 is not allowed with lam_schedule=auto"),
+    (["lam_schedule=auto", "lam_budget=0.03"], "lam_schedule=auto needs compare.sac_run="),
+    (["lam_budget=0.03"], "lam_budget=0.03 does nothing with lam_schedule=constant"),
+])
+def test_lam_auto_without_what_it_needs_is_refused_in_one_line(tmp_path: Path, overrides: list[str],
+                                                               message: str) -> None:
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_recipe("eps_sac").train_eps(tiny_config("eps_sac", tmp_path / "run", *overrides))
+    assert not (tmp_path / "run").exists()
+
+
+def test_lam_auto_holds_lambda_to_the_budget_of_a_sac_runs_return(tmp_path: Path, sac_run: Path) -> None:
+    eps = load_recipe("eps_sac")
+    found = eps.train_eps(tiny_config("eps_sac", tmp_path / "auto", "lam=1", "lam_schedule=auto",
+                                      "lam_budget=0.05", f"compare.sac_run={sac_run}"))
+    curve = json.loads((tmp_path / "auto" / "learning_curve.json").read_text())
+    assert all(row["lam_target_return"] == pytest.approx(9.5) for row in curve)
+    assert all(row["lam_slack"] < -0.5 for row in curve)  # far below SAC's 10: every step is a full one down
+    assert [round(row["lam"], 4) for row in curve] == [1.0, round(math.exp(-0.5), 4), round(math.exp(-1.0), 4)]
+    assert found["lam_final"] == pytest.approx(math.exp(-1.5)) and found["lam_reference_return"] == 10.0

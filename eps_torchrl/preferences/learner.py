@@ -257,6 +257,8 @@ class PreferenceLearner:
             "normalizer": self.shaping.normalizer.state_dict(),
             "labeler": self.labeler.state_dict(),
             "selector": self.selector.state_dict() if hasattr(self.selector, "state_dict") else None,
+            "lam_schedule": (self.lam_schedule.state_dict() if hasattr(self.lam_schedule, "state_dict")
+                             else None),
             "dataset": None if data.pairs is None else {
                 "pairs": data.pairs, "labels": data.labels, "skipped": data.skipped,
                 "annotator_ids": data.annotator_ids, "times": data.times,
@@ -271,6 +273,8 @@ class PreferenceLearner:
         self.labeler.load_state_dict(state["labeler"])
         if state.get("selector") is not None:
             self.selector.load_state_dict(state["selector"])
+        if state.get("lam_schedule") is not None:  # a dual lambda's value where it stopped
+            self.lam_schedule.load_state_dict(state["lam_schedule"])
         if state["dataset"] is not None:
             for key, value in state["dataset"].items():
                 setattr(self.dataset, key, list(value) if key == "annotators" else value)

@@ -7,6 +7,7 @@ ranges hydra cannot (one line naming the value and what is allowed).
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
@@ -155,6 +156,33 @@ def domain_of(cfg: DictConfig) -> Domain:
     return domain
 
 
+def _check_lam_budget(cfg: DictConfig) -> None:
+    """``lam_schedule=auto`` needs a budget in (0, 1), the task reward in ``r~`` and a SAC run
+    whose return is the reference; a budget is refused with any other schedule."""
+    if cfg.lam_schedule != "auto":
+        if cfg.lam_budget != 0:
+            raise ConfigError(f"lam_budget={cfg.lam_budget} does nothing with lam_schedule={cfg.lam_schedule}; "
+                              "allowed: lam_schedule=auto, or lam_budget=0")
+        return
+    if not 0 < cfg.lam_budget < 1:
+        raise ConfigError(f"lam_budget={cfg.lam_budget} is not allowed with lam_schedule=auto; allowed: the "
+                          "share of SAC's return given up for explicability, in (0, 1), e.g. lam_budget=0.03")
+    if cfg.task_weight == 0:
+        raise ConfigError("lam_schedule=auto is not allowed with task_weight=0 (DRLHP): it holds the task "
+                          "return to a budget, and r~ has no task reward; allowed: task_weight > 0")
+    if not cfg.compare.sac_run:
+        raise ConfigError("lam_schedule=auto needs compare.sac_run=<a finished SAC run folder, same domain and "
+                          "seed>: its evaluation return is the reference the budget is a share of")
+    finished = run_folder(cfg.compare.sac_run) / "eval.json"
+    if not finished.is_file():
+        raise ConfigError(f"compare.sac_run={cfg.compare.sac_run!r} holds no eval.json; allowed for "
+                          "lam_schedule=auto: a finished SAC run folder")
+    reference = json.loads(finished.read_text())["return_mean"]
+    if not reference > 0:
+        raise ConfigError(f"compare.sac_run={cfg.compare.sac_run!r} has return {reference:.2f}; allowed for "
+                          "lam_schedule=auto: a SAC run whose return is > 0 (a share of it is the budget)")
+
+
 def resolved_bound(cfg: DictConfig, domain: Domain | None = None) -> str:
     """The ``preferences.bound`` a run uses. ``"auto"`` is ``"task_reward"`` where ``R_H = r_A`` is
     known: learned EPS (``r_A`` in its reward) labelled by a synthetic human of a domain whose
@@ -231,10 +259,13 @@ class PreferenceRecipeConfig(RecipeConfig):
     """Recipes that learn from a human: EPS and DRLHP."""
 
     lam: float = 1.0  # the reconciliation knob lambda >= 0
-    # lambda over training: constant | warmup (0 at frame 0 up to lam at frame lam_warmup)
+    # lambda over training: constant | warmup (0 at frame 0 up to lam at frame lam_warmup) | auto
+    # (a dual variable from lam, held to a return budget at every evaluation: DualLambda)
     lam_schedule: str = "constant"
     lam_warmup: int = 0  # the warm-up's length in frames (lam_schedule=warmup; 1 to frames)
     lam_warmup_shape: str = "linear"  # linear | cosine (a half cosine: slow start, slow end)
+    # lam_schedule=auto: the share of compare.sac_run's evaluation return given up for her, in (0, 1)
+    lam_budget: float = 0.0
     # weight of r_A in r~ = task_weight * r_A + lam * u_norm: 1 for EPS, 0 for DRLHP (u alone)
     task_weight: float = 1.0
     human: HumanConfig = field(default_factory=HumanConfig)
@@ -391,6 +422,7 @@ def validate(cfg: DictConfig, schema: type | None = None) -> Domain:
         if cfg.lam_warmup > cfg.frames:
             raise ConfigError(f"lam_warmup={cfg.lam_warmup} is longer than the run (frames={cfg.frames}); "
                               "allowed: 1 to frames")
+        _check_lam_budget(cfg)
         if not cfg.task_weight >= 0:
             raise ConfigError(f"task_weight={cfg.task_weight} is not allowed; allowed: >= 0 (1: EPS, 0: DRLHP)")
         if cfg.human.kind not in HUMAN_KINDS:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -9,8 +10,10 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from eps_torchrl.envs.domain import Domain
+from eps_torchrl.evaluation.rollouts import run_folder
 from eps_torchrl.preferences.learner import PreferenceLearner
 from eps_torchrl.training.factories import WEB_KINDS
+from eps_torchrl.transforms import DualLambda, LambdaSchedule
 
 HELD_OUT_FINAL = 1000  # fresh pairs eval.json's preference accuracy is measured on
 
@@ -21,7 +24,7 @@ ORACLE_DRAWS = 1024
 # What a resumed run must share with its checkpoint. The labelling service's address and
 # token (human.web) may change between sittings; who labels may not.
 PREFERENCE_RESUME_KEYS = ("method", "domain", "seed", "lam", "lam_schedule", "lam_warmup", "lam_warmup_shape",
-                          "task_weight", "oracle", "sac", "collect",
+                          "lam_budget", "task_weight", "oracle", "sac", "collect",
                           "preferences", "human.kind", "human.beta", "human.mistake_rate", "human.equal_margin",
                           "human.skip_threshold", "human.myopic_discount", "human.deterministic",
                           "human.belief", "human.web.db")
@@ -48,6 +51,15 @@ def human_settings(cfg: DictConfig) -> dict[str, Any]:
     }
 
 
+def lambda_schedule(cfg: DictConfig) -> LambdaSchedule | DualLambda:
+    """The run's lambda over training: ``cfg.lam_schedule``'s, with ``auto``'s reference return
+    read from ``compare.sac_run``'s ``eval.json`` (the config checks have made sure it is there)."""
+    if cfg.lam_schedule != "auto":
+        return LambdaSchedule(cfg.lam, cfg.lam_schedule, cfg.lam_warmup, cfg.lam_warmup_shape)
+    reference = json.loads((run_folder(cfg.compare.sac_run) / "eval.json").read_text())["return_mean"]
+    return DualLambda(cfg.lam, cfg.lam_budget, reference)
+
+
 def held_out_labelers(domain: Domain, cfg: DictConfig) -> Callable[[int], Any] | None:
     """A maker of fresh copies of her for held-out answers, ``offset -> labeler`` (seeded
     ``seed + 10_000 + offset``), or None when people label (there is no held-out oracle for people)."""
@@ -68,8 +80,12 @@ def preference_results(learner: PreferenceLearner, domain: Domain, her: Any, cfg
                              "preference_accuracy": None, "preference_accuracy_her_scores": None,
                              "measured_with": her.name,
                              "preferences_bf16": bool(getattr(learner.fitter, "bf16", False))}
-    if cfg.lam_schedule != "constant":
+    if cfg.lam_schedule == "warmup":
         extra.update(lam_warmup=cfg.lam_warmup, lam_warmup_shape=cfg.lam_warmup_shape)
+    if isinstance(learner.lam_schedule, DualLambda):  # where the dual variable ended, and what held it
+        dual = learner.lam_schedule
+        extra.update(lam_final=dual.lam, lam_budget=dual.budget, lam_reference_return=dual.reference,
+                     lam_target_return=dual.target)
     if shaping.bound != "none":
         extra["bound_steps"] = shaping.bound_steps
     if len(learner.dataset):

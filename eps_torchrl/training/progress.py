@@ -15,6 +15,7 @@ from tensordict import TensorDictBase
 from torchrl.record.loggers import Logger
 
 from eps_torchrl.envs.domain import Domain
+from eps_torchrl.evaluation.rollouts import episode_metrics
 from eps_torchrl.preferences.learner import PreferenceLearner
 from eps_torchrl.training.loop import EvaluationHook
 from eps_torchrl.training.media import EvaluationFigure
@@ -65,11 +66,16 @@ def evaluation_hooks(domain: Domain, logger: Logger | None,
                      learner: PreferenceLearner | None = None,
                      held_out_labelers: Callable[[int], Any] | None = None) -> list[EvaluationHook]:
     """A recipe's ``Run.on_evaluation``: the domain's measures and ``measure`` of the episodes,
-    the learner's :class:`PreferenceProgress` (preference recipes) and, for W&B, the path figure."""
+    a dual lambda's step on the episodes' return (``lam_schedule=auto``), the learner's
+    :class:`PreferenceProgress` (preference recipes) and, for W&B, the path figure."""
     def episodes_measured(episodes: TensorDictBase) -> dict[str, float]:
         return {**domain.episode_measures(episodes), **(measure(episodes) if measure is not None else {})}
 
     hooks = [episode_hook(episodes_measured)]
+    if learner is not None and hasattr(learner.lam_schedule, "observe"):  # a dual lambda: one step
+        failure = domain.failure_key
+        hooks.append(lambda episodes, frames: learner.lam_schedule.observe(
+            episode_metrics(episodes, failure)["return_mean"]))
     if learner is not None:
         hooks.append(PreferenceProgress(learner, held_out_labelers))
     hooks.append(EvaluationFigure(domain.evaluation_figure, logger, domain.name.upper()))

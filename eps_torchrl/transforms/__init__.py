@@ -1,6 +1,6 @@
 """Transforms: the reshaped reward computed at replay-buffer sample time."""
 
-from eps_torchrl.transforms.lambda_schedule import LambdaSchedule
+from eps_torchrl.transforms.lambda_schedule import DualLambda, LambdaSchedule
 from eps_torchrl.transforms.reshaped_reward import (
     AffineRewardNormalizer,
     EnsembleMeanSurrogate,
@@ -9,5 +9,5 @@ from eps_torchrl.transforms.reshaped_reward import (
     ensemble_mean,
 )
 
-__all__ = ["AffineRewardNormalizer", "EnsembleMeanSurrogate", "LambdaSchedule", "ReshapedReward",
+__all__ = ["AffineRewardNormalizer", "DualLambda", "EnsembleMeanSurrogate", "LambdaSchedule", "ReshapedReward",
            "as_surrogate", "ensemble_mean"]

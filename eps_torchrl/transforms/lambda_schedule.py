@@ -1,20 +1,22 @@
-"""Lambda over training: constant, or warmed up from 0 so the agent finds the goal under the task
+"""Lambda over training: constant; warmed up from 0, so the agent finds the goal under the task
 reward before her expected cost weighs in (a step that risks the pit costs ``lam`` times its
-expected fall in ``u_H``, which at a high ``lam`` can keep an agent from ever exploring past it)."""
+expected fall in ``u_H``, which at a high ``lam`` can keep an agent from ever exploring past it);
+or a dual variable held to a return budget (:class:`DualLambda`)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-SCHEDULES = ("constant", "warmup")
+SCHEDULES = ("constant", "warmup", "auto")
 SHAPES = ("linear", "cosine")
 
 
 @dataclass(frozen=True)
 class LambdaSchedule:
     """``lam`` at a number of collected frames: ``lam`` throughout (``constant``), or rising from
-    0 at frame 0 to ``lam`` at frame ``warmup`` (``warmup``), along a line or a half cosine."""
+    0 at frame 0 to ``lam`` at frame ``warmup`` (``warmup``), along a line or a half cosine.
+    (``auto`` is :class:`DualLambda`'s; here it holds ``lam``, its starting value.)"""
 
     lam: float
     kind: str = "constant"
@@ -31,13 +33,64 @@ class LambdaSchedule:
         if self.kind == "warmup" and self.warmup < 1:
             raise ValueError(f"lam_warmup={self.warmup} is not allowed with lam_schedule=warmup; allowed: "
                              "the warm-up's length in frames, >= 1")
-        if self.kind == "constant" and self.warmup != 0:
-            raise ValueError(f"lam_warmup={self.warmup} does nothing with lam_schedule=constant; allowed: "
+        if self.kind != "warmup" and self.warmup != 0:
+            raise ValueError(f"lam_warmup={self.warmup} does nothing with lam_schedule={self.kind}; allowed: "
                              "lam_schedule=warmup, or lam_warmup=0")
 
     def __call__(self, frames: int) -> float:
-        if self.kind == "constant" or frames >= self.warmup:
+        if self.kind != "warmup" or frames >= self.warmup:
             return float(self.lam)
         t = max(frames, 0) / self.warmup
         rise = t if self.shape == "linear" else 0.5 * (1.0 - math.cos(math.pi * t))
         return float(self.lam) * rise
+
+
+class DualLambda:
+    """Lambda as a dual variable held to a return budget (``lam_schedule=auto``).
+
+    The user gives up at most ``budget`` of a reference return ``reference`` (SAC's, on the
+    same evaluation episodes) for explicability: maximise her ``u_H`` subject to the task
+    return ``J >= (1 - budget) * reference``. With multiplier ``mu`` on that constraint, the
+    Lagrangian's policy maximises ``J + (1 / mu) * u_H``, so ``lam = 1 / mu``: it falls while
+    the constraint is violated and rises while it holds, as SAC adapts its temperature to an
+    entropy target. Each :meth:`observe` of an evaluation's return is one step of
+    ``log lam += rate * clip(slack / (budget * |reference|), -1, 1)``, ``slack = J - target``:
+    at most a factor ``e ** rate`` per evaluation, within ``[lam_min, lam_max]``.
+    Written by hand: TorchRL adapts SAC's temperature inside its loss, not a reward weight.
+    """
+
+    def __init__(self, lam: float, budget: float, reference: float, rate: float = 0.5,
+                 lam_min: float = 0.01, lam_max: float = 10.0) -> None:
+        if not 0 < budget < 1:
+            raise ValueError(f"lam_budget={budget} is not allowed; allowed: a share of the reference return "
+                             "in (0, 1), e.g. 0.03")
+        if not reference > 0:
+            raise ValueError(f"the reference return {reference} is not allowed for lam_schedule=auto; allowed: "
+                             "a SAC run (compare.sac_run) whose evaluation return is > 0")
+        if not (rate > 0 and 0 < lam_min <= lam_max):
+            raise ValueError(f"rate={rate}, lam_min={lam_min}, lam_max={lam_max} are not allowed; allowed: "
+                             "rate > 0 and 0 < lam_min <= lam_max")
+        self.budget, self.reference, self.rate = float(budget), float(reference), float(rate)
+        self.lam_min, self.lam_max = float(lam_min), float(lam_max)
+        self.lam = min(max(float(lam), self.lam_min), self.lam_max)
+
+    @property
+    def target(self) -> float:
+        """The return the policy must keep: ``(1 - budget) * reference``."""
+        return (1.0 - self.budget) * self.reference
+
+    def __call__(self, frames: int) -> float:
+        return self.lam
+
+    def observe(self, task_return: float) -> dict[str, float]:
+        """One dual step from an evaluation's mean task return; what it saw and did."""
+        slack = task_return - self.target
+        step = self.rate * max(-1.0, min(1.0, slack / (self.budget * abs(self.reference))))
+        self.lam = min(max(self.lam * math.exp(step), self.lam_min), self.lam_max)
+        return {"lam_target_return": self.target, "lam_slack": slack}
+
+    def state_dict(self) -> dict[str, float]:
+        return {"lam": self.lam}
+
+    def load_state_dict(self, state: dict[str, float]) -> None:
+        self.lam = float(state["lam"])
