@@ -62,10 +62,12 @@ def test_an_eps_run_warms_lambda_up_logs_it_and_resumes_on_the_same_schedule(tmp
 def test_a_dual_lambda_falls_below_the_budget_rises_above_it_and_stays_in_bounds() -> None:
     dual = DualLambda(1.0, budget=0.05, reference=100.0)
     assert dual.target == pytest.approx(95.0) and dual(0) == 1.0
-    seen = dual.observe(90.0)  # 5 below the target: one budget's width, the full step down
-    assert seen["lam_slack"] == pytest.approx(-5.0) and dual.lam == pytest.approx(math.exp(-0.5))
+    seen = dual.observe(-30.0)  # the task not learned yet: lambda holds until the target is first met
+    assert seen["lam_slack"] == pytest.approx(-125.0) and dual.lam == 1.0 and not dual.met
     dual.observe(97.5)  # half a budget above: half a step up
-    assert dual.lam == pytest.approx(math.exp(-0.25))
+    assert dual.met and dual.lam == pytest.approx(math.exp(0.25))
+    seen = dual.observe(90.0)  # 5 below the target: one budget's width, the full step down
+    assert seen["lam_slack"] == pytest.approx(-5.0) and dual.lam == pytest.approx(math.exp(-0.25))
     for _ in range(50):
         dual.observe(-1000.0)
     assert dual.lam == pytest.approx(0.01)  # lam_min
@@ -116,6 +118,6 @@ def test_lam_auto_holds_lambda_to_the_budget_of_a_sac_runs_return(tmp_path: Path
                                       "lam_budget=0.05", f"compare.sac_run={sac_run}"))
     curve = json.loads((tmp_path / "auto" / "learning_curve.json").read_text())
     assert all(row["lam_target_return"] == pytest.approx(9.5) for row in curve)
-    assert all(row["lam_slack"] < -0.5 for row in curve)  # far below SAC's 10: every step is a full one down
-    assert [round(row["lam"], 4) for row in curve] == [1.0, round(math.exp(-0.5), 4), round(math.exp(-1.0), 4)]
-    assert found["lam_final"] == pytest.approx(math.exp(-1.5)) and found["lam_reference_return"] == 10.0
+    assert all(row["lam_slack"] < -0.5 for row in curve)  # far below SAC's 10, never met: lambda holds
+    assert [row["lam"] for row in curve] == [1.0, 1.0, 1.0]
+    assert found["lam_final"] == 1.0 and found["lam_reference_return"] == 10.0

@@ -56,6 +56,11 @@ class DualLambda:
     entropy target. Each :meth:`observe` of an evaluation's return is one step of
     ``log lam += rate * clip(slack / (budget * |reference|), -1, 1)``, ``slack = J - target``:
     at most a factor ``e ** rate`` per evaluation, within ``[lam_min, lam_max]``.
+
+    Lambda holds at its start until the return first reaches the target: before that, a return
+    below it says the agent has not learned the task yet, not that lambda costs too much (letting
+    lambda fall then settles the route under the task reward alone, which a late rise does not
+    undo; measured on D4, see the library's notes).
     Written by hand: TorchRL adapts SAC's temperature inside its loss, not a reward weight.
     """
 
@@ -73,6 +78,7 @@ class DualLambda:
         self.budget, self.reference, self.rate = float(budget), float(reference), float(rate)
         self.lam_min, self.lam_max = float(lam_min), float(lam_max)
         self.lam = min(max(float(lam), self.lam_min), self.lam_max)
+        self.met = False  # whether the return has reached the target once (the dual steps from then)
 
     @property
     def target(self) -> float:
@@ -85,12 +91,14 @@ class DualLambda:
     def observe(self, task_return: float) -> dict[str, float]:
         """One dual step from an evaluation's mean task return; what it saw and did."""
         slack = task_return - self.target
-        step = self.rate * max(-1.0, min(1.0, slack / (self.budget * abs(self.reference))))
-        self.lam = min(max(self.lam * math.exp(step), self.lam_min), self.lam_max)
+        self.met = self.met or slack >= 0
+        if self.met:
+            step = self.rate * max(-1.0, min(1.0, slack / (self.budget * abs(self.reference))))
+            self.lam = min(max(self.lam * math.exp(step), self.lam_min), self.lam_max)
         return {"lam_target_return": self.target, "lam_slack": slack}
 
-    def state_dict(self) -> dict[str, float]:
-        return {"lam": self.lam}
+    def state_dict(self) -> dict[str, float | bool]:
+        return {"lam": self.lam, "met": self.met}
 
-    def load_state_dict(self, state: dict[str, float]) -> None:
-        self.lam = float(state["lam"])
+    def load_state_dict(self, state: dict[str, float | bool]) -> None:
+        self.lam, self.met = float(state["lam"]), bool(state.get("met", True))
