@@ -62,10 +62,10 @@ def test_an_eps_run_warms_lambda_up_logs_it_and_resumes_on_the_same_schedule(tmp
 def test_a_dual_lambda_falls_below_the_budget_rises_above_it_and_stays_in_bounds() -> None:
     dual = DualLambda(1.0, budget=0.05, reference=100.0)
     assert dual.target == pytest.approx(95.0) and dual(0) == 1.0
-    seen = dual.observe(-30.0)  # the task not learned yet: lambda holds until the target is first met
-    assert seen["lam_slack"] == pytest.approx(-125.0) and dual.lam == 1.0 and not dual.met
-    dual.observe(97.5)  # half a budget above: half a step up
-    assert dual.met and dual.lam == pytest.approx(math.exp(0.25))
+    seen = dual.observe(-30.0, success_rate=0.25)  # the task not learned yet: lambda holds
+    assert seen["lam_slack"] == pytest.approx(-125.0) and dual.lam == 1.0 and not dual.learned
+    dual.observe(97.5, success_rate=0.5)  # learned; half a budget above: half a step up
+    assert dual.learned and dual.lam == pytest.approx(math.exp(0.25))
     seen = dual.observe(90.0)  # 5 below the target: one budget's width, the full step down
     assert seen["lam_slack"] == pytest.approx(-5.0) and dual.lam == pytest.approx(math.exp(-0.25))
     for _ in range(50):
@@ -118,6 +118,6 @@ def test_lam_auto_holds_lambda_to_the_budget_of_a_sac_runs_return(tmp_path: Path
                                       "lam_budget=0.05", f"compare.sac_run={sac_run}"))
     curve = json.loads((tmp_path / "auto" / "learning_curve.json").read_text())
     assert all(row["lam_target_return"] == pytest.approx(9.5) for row in curve)
-    assert all(row["lam_slack"] < -0.5 for row in curve)  # far below SAC's 10, never met: lambda holds
+    assert all(row["lam_slack"] < -0.5 and row["success_rate"] < 0.5 for row in curve)  # not learned: it holds
     assert [row["lam"] for row in curve] == [1.0, 1.0, 1.0]
     assert found["lam_final"] == 1.0 and found["lam_reference_return"] == 10.0

@@ -73,9 +73,11 @@ def evaluation_hooks(domain: Domain, logger: Logger | None,
 
     hooks = [episode_hook(episodes_measured)]
     if learner is not None and hasattr(learner.lam_schedule, "observe"):  # a dual lambda: one step
-        failure = domain.failure_key
-        hooks.append(lambda episodes, frames: learner.lam_schedule.observe(
-            episode_metrics(episodes, failure)["return_mean"]))
+        def dual_step(episodes: TensorDictBase, frames: int) -> dict[str, float]:
+            found = episode_metrics(episodes, domain.failure_key)
+            return learner.lam_schedule.observe(found["return_mean"], found["success_rate"])
+
+        hooks.append(dual_step)
     if learner is not None:
         hooks.append(PreferenceProgress(learner, held_out_labelers))
     hooks.append(EvaluationFigure(domain.evaluation_figure, logger, domain.name.upper()))

@@ -57,10 +57,12 @@ class DualLambda:
     ``log lam += rate * clip(slack / (budget * |reference|), -1, 1)``, ``slack = J - target``:
     at most a factor ``e ** rate`` per evaluation, within ``[lam_min, lam_max]``.
 
-    Lambda holds at its start until the return first reaches the target: before that, a return
-    below it says the agent has not learned the task yet, not that lambda costs too much (letting
-    lambda fall then settles the route under the task reward alone, which a late rise does not
-    undo; measured on D4, see the library's notes).
+    Lambda holds at its start until the agent has learned the task, i.e. until the evaluation
+    episodes first succeed at least half the time: before that, a return below the target says
+    the task is not learned yet, not that lambda costs too much (letting lambda fall then settles
+    the route under the task reward alone, which a late rise does not undo; holding it until the
+    target itself is met never lowers a lambda whose route already costs more than the budget;
+    both measured on D4, see the library's notes).
     Written by hand: TorchRL adapts SAC's temperature inside its loss, not a reward weight.
     """
 
@@ -78,7 +80,7 @@ class DualLambda:
         self.budget, self.reference, self.rate = float(budget), float(reference), float(rate)
         self.lam_min, self.lam_max = float(lam_min), float(lam_max)
         self.lam = min(max(float(lam), self.lam_min), self.lam_max)
-        self.met = False  # whether the return has reached the target once (the dual steps from then)
+        self.learned = False  # whether the task has been learned (the dual steps from then on)
 
     @property
     def target(self) -> float:
@@ -88,17 +90,18 @@ class DualLambda:
     def __call__(self, frames: int) -> float:
         return self.lam
 
-    def observe(self, task_return: float) -> dict[str, float]:
-        """One dual step from an evaluation's mean task return; what it saw and did."""
+    def observe(self, task_return: float, success_rate: float = 1.0) -> dict[str, float]:
+        """One dual step from an evaluation's mean task return (none before its success rate
+        first reaches 0.5); what it saw."""
         slack = task_return - self.target
-        self.met = self.met or slack >= 0
-        if self.met:
+        self.learned = self.learned or success_rate >= 0.5
+        if self.learned:
             step = self.rate * max(-1.0, min(1.0, slack / (self.budget * abs(self.reference))))
             self.lam = min(max(self.lam * math.exp(step), self.lam_min), self.lam_max)
         return {"lam_target_return": self.target, "lam_slack": slack}
 
     def state_dict(self) -> dict[str, float | bool]:
-        return {"lam": self.lam, "met": self.met}
+        return {"lam": self.lam, "learned": self.learned}
 
     def load_state_dict(self, state: dict[str, float | bool]) -> None:
-        self.lam, self.met = float(state["lam"]), bool(state.get("met", True))
+        self.lam, self.learned = float(state["lam"]), bool(state.get("learned", True))
