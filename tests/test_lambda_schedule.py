@@ -40,6 +40,11 @@ def test_a_schedule_that_cannot_work_is_refused(args: tuple, message: str) -> No
     (["lam_schedule=warmup", "lam_warmup=601"], "lam_warmup=601 is longer than the run (frames=600)"),
     (["lam_schedule=warmup"], "lam_warmup=0 is not allowed with lam_schedule=warmup"),
     (["lam_schedule=cosine"], "lam_schedule='cosine' is not allowed"),
+    # lam_schedule=auto without what it needs
+    (["lam_schedule=auto"], "lam_budget=0.0 is not allowed with lam_schedule=auto; allowed: the share"),
+    (["lam_schedule=auto", "lam_budget=1.2"], "lam_budget=1.2 is not allowed with lam_schedule=auto"),
+    (["lam_schedule=auto", "lam_budget=0.03"], "lam_schedule=auto needs compare.sac_run="),
+    (["lam_budget=0.03"], "lam_budget=0.03 does nothing with lam_schedule=constant"),
 ])
 def test_a_bad_schedule_is_refused_in_one_line_before_anything_is_written(tmp_path: Path, overrides: list[str],
                                                                            message: str) -> None:
@@ -97,19 +102,6 @@ def sac_run(tmp_path: Path) -> Path:
     result = json.loads((folder / "eval.json").read_text())
     (folder / "eval.json").write_text(json.dumps({**result, "return_mean": 10.0}))
     return folder
-
-
-@pytest.mark.parametrize("overrides, message", [
-    (["lam_schedule=auto"], "lam_budget=0.0 is not allowed with lam_schedule=auto; allowed: the share"),
-    (["lam_schedule=auto", "lam_budget=1.2"], "lam_budget=1.2 is not allowed with lam_schedule=auto"),
-    (["lam_schedule=auto", "lam_budget=0.03"], "lam_schedule=auto needs compare.sac_run="),
-    (["lam_budget=0.03"], "lam_budget=0.03 does nothing with lam_schedule=constant"),
-])
-def test_lam_auto_without_what_it_needs_is_refused_in_one_line(tmp_path: Path, overrides: list[str],
-                                                               message: str) -> None:
-    with pytest.raises(ConfigError, match=re.escape(message)):
-        load_recipe("eps_sac").train_eps(tiny_config("eps_sac", tmp_path / "run", *overrides))
-    assert not (tmp_path / "run").exists()
 
 
 def test_lam_auto_holds_lambda_to_the_budget_of_a_sac_runs_return(tmp_path: Path, sac_run: Path) -> None:

@@ -114,7 +114,7 @@ def save_learning_curves(history: Sequence[dict], path: str | Path, title: str |
         return len(values) > 1 if key == "lam" else bool(values)
 
     shown = [(key, label) for key, label in CURVES if drawn(key)]
-    if not history or not shown:
+    if not shown:  # an empty curve holds no measure
         return None
     fig, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown), 2.8), dpi=100, squeeze=False)
     for ax, (key, label) in zip(axes[0], shown, strict=True):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import torch
@@ -79,3 +80,9 @@ def run_folder(run: str | Path) -> Path:
     """A run's folder from the folder itself or from one of its checkpoints (``<run>/checkpoints/x.pt``)."""
     run = Path(run)
     return run.parent.parent if run.is_file() and run.parent.name == "checkpoints" else run
+
+
+def finished_return(run: str | Path) -> float | None:
+    """A finished run's final evaluation return (its ``eval.json``), or None if it has not finished."""
+    finished = run_folder(run) / "eval.json"
+    return json.loads(finished.read_text())["return_mean"] if finished.is_file() else None

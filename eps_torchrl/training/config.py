@@ -7,7 +7,6 @@ ranges hydra cannot (one line naming the value and what is allowed).
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
@@ -18,7 +17,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 
 from eps_torchrl.envs.domain import WORLDS, Domain, load_domain
 from eps_torchrl.envs.layout import LayoutError
-from eps_torchrl.evaluation.rollouts import run_folder
+from eps_torchrl.evaluation.rollouts import finished_return, run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
 from eps_torchrl.transforms.lambda_schedule import LambdaSchedule
@@ -173,11 +172,10 @@ def _check_lam_budget(cfg: DictConfig) -> None:
     if not cfg.compare.sac_run:
         raise ConfigError("lam_schedule=auto needs compare.sac_run=<a finished SAC run folder, same domain and "
                           "seed>: its evaluation return is the reference the budget is a share of")
-    finished = run_folder(cfg.compare.sac_run) / "eval.json"
-    if not finished.is_file():
+    reference = finished_return(cfg.compare.sac_run)
+    if reference is None:
         raise ConfigError(f"compare.sac_run={cfg.compare.sac_run!r} holds no eval.json; allowed for "
                           "lam_schedule=auto: a finished SAC run folder")
-    reference = json.loads(finished.read_text())["return_mean"]
     if not reference > 0:
         raise ConfigError(f"compare.sac_run={cfg.compare.sac_run!r} has return {reference:.2f}; allowed for "
                           "lam_schedule=auto: a SAC run whose return is > 0 (a share of it is the budget)")

@@ -67,7 +67,8 @@ def log_figure(logger: Logger | None, key: str, figure: Any, step: int) -> bool:
             return False
         import wandb
 
-        return log_media(logger, {key: wandb.Image(str(figure) if isinstance(figure, Path) else figure)}, step)
+        return log_media(logger, {key: wandb.Image(str(figure) if isinstance(figure, (str, Path)) else figure)},
+                         step)
     finally:
         if not isinstance(figure, (str, Path)):
             plt.close(figure)

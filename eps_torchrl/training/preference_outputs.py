@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -10,7 +9,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from eps_torchrl.envs.domain import Domain
-from eps_torchrl.evaluation.rollouts import run_folder
+from eps_torchrl.evaluation.rollouts import finished_return
 from eps_torchrl.preferences.learner import PreferenceLearner
 from eps_torchrl.training.factories import WEB_KINDS
 from eps_torchrl.transforms import DualLambda, LambdaSchedule
@@ -56,8 +55,7 @@ def lambda_schedule(cfg: DictConfig) -> LambdaSchedule | DualLambda:
     read from ``compare.sac_run``'s ``eval.json`` (the config checks have made sure it is there)."""
     if cfg.lam_schedule != "auto":
         return LambdaSchedule(cfg.lam, cfg.lam_schedule, cfg.lam_warmup, cfg.lam_warmup_shape)
-    reference = json.loads((run_folder(cfg.compare.sac_run) / "eval.json").read_text())["return_mean"]
-    return DualLambda(cfg.lam, cfg.lam_budget, reference)
+    return DualLambda(cfg.lam, cfg.lam_budget, finished_return(cfg.compare.sac_run))
 
 
 def held_out_labelers(domain: Domain, cfg: DictConfig) -> Callable[[int], Any] | None:

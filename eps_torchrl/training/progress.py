@@ -55,7 +55,7 @@ class PreferenceProgress:
             "u_mean": norm.u_mean.item(), "u_std": norm.u_std.item(),
             "task_reward_mean": norm.r_mean.item(), "task_reward_std": norm.r_std.item(),
         }
-        if self.held_out_labelers is not None and learner.model is not None and learner.model.fitted:
+        if self.held_out_labelers is not None:  # None before the first fit, and then left out
             found = learner.held_out_accuracy(self.held_out_labelers(frames), self.pairs)
             out.update({k: v for k, v in found.items() if v is not None})
         return out
