@@ -113,3 +113,20 @@ def test_lam_auto_holds_lambda_to_the_budget_of_a_sac_runs_return(tmp_path: Path
     assert all(row["lam_slack"] < -0.5 and row["success_rate"] < 0.5 for row in curve)  # not learned: it holds
     assert [row["lam"] for row in curve] == [1.0, 1.0, 1.0]
     assert found["lam_final"] == 1.0 and found["lam_reference_return"] == 10.0
+
+
+def test_the_grid_report_draws_lambda_over_training_only_for_runs_whose_lambda_moved(tmp_path: Path) -> None:
+    from eps_torchrl.reproduction.grid import plan
+    from eps_torchrl.reproduction.report import figures, lambda_curves
+
+    runs = [r for r in plan(["eps"], ["d4"], [2.0], [0, 1], root=tmp_path) if r.method == "eps"]
+    moving, constant = runs
+    for run, lams in ((moving, [2.0, 0.5, 1.0, 4.0]), (constant, [2.0] * 4)):
+        (tmp_path / run.name).mkdir()
+        curve = [{"frames": 1000 * (i + 1), "lam": lam, "return_mean": 100.0 + i, "explicability": 150.0 - i,
+                  "lam_target_return": 133.0} for i, lam in enumerate(lams)]
+        (tmp_path / run.name / "learning_curve.json").write_text(json.dumps(curve))
+    found = lambda_curves(runs, lambda r: tmp_path / r.name)
+    assert list(found) == ["d4"] and list(found["d4"]) == [moving.name]
+    written = figures(runs, tmp_path, tmp_path / "figures")
+    assert [p.name for p in written] == ["lambda_over_training.png"] and written[0].stat().st_size > 0

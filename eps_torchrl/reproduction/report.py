@@ -2,7 +2,8 @@
 
 Figures follow the appendix: each method's paths per domain (its Figures 1-2), EPS's
 learning curve against SAC's (Figure 2 of A.1.1), and EPS's paths as lambda grows, drawn
-light to dark green (Figure 3).
+light to dark green (Figure 3). Runs whose lambda moved during training (a warm-up, or lambda
+held to a return budget) also get lambda, return and explicability over training.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import json
 import math
 import statistics
 from collections import defaultdict
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -283,4 +284,50 @@ def figures(runs: Sequence[Run], root: Path, out: Path, seed: int = 0,
             fig.tight_layout()
             written.append(out / f"learning_curves_{domain}.png")
             save_figure(fig, written[-1])
+    moving = lambda_curves(runs, at)
+    if moving:
+        written.append(save_lambda_over_training(moving, out / "lambda_over_training.png"))
     return written
+
+
+def lambda_curves(runs: Sequence[Run], at: Callable[[Run], Path]) -> dict[str, dict[str, list[dict]]]:
+    """Per domain, the learning curves (by run name) of the runs whose lambda moved in training."""
+    found: dict[str, dict[str, list[dict]]] = defaultdict(dict)
+    for r in runs:
+        path = at(r) / "learning_curve.json"
+        if r.lam is None or not path.is_file():
+            continue
+        hist = json.loads(path.read_text())
+        if len({h["lam"] for h in hist if h.get("lam") is not None}) > 1:
+            found[r.domain][r.name] = hist
+    return dict(found)
+
+
+def save_lambda_over_training(curves: Mapping[str, Mapping[str, list[dict]]], path: Path) -> Path:
+    """One row per domain: lambda, the evaluation return (with a budget's target return, dashed)
+    and explicability against frames, one line per run."""
+    panels = (("lam", "lambda"), ("return_mean", "evaluation return"),
+              ("explicability", "explicability (her S_H)"))
+    fig, axes = plt.subplots(len(curves), len(panels), figsize=(11, 2.6 * len(curves)), squeeze=False)
+    for row, (domain, runs) in zip(axes, sorted(curves.items()), strict=True):
+        for i, (name, hist) in enumerate(sorted(runs.items())):
+            colour = plt.get_cmap("tab10")(i % 10)
+            frames = [h["frames"] for h in hist]
+            for ax, (key, _) in zip(row, panels, strict=True):
+                ax.plot(frames, [h.get(key) for h in hist], color=colour, lw=1.2, label=name)
+            targets = {h["lam_target_return"] for h in hist if h.get("lam_target_return") is not None}
+            for target in targets:
+                row[1].axhline(target, color=colour, ls="--", lw=0.8)
+        row[0].set_yscale("log")
+        for ax, (key, label) in zip(row, panels, strict=True):
+            ax.set_title(f"{domain.upper()}: {label}", fontsize=9)
+            ax.set_xlabel("env frames", fontsize=8)
+            ax.tick_params(labelsize=7)
+            # the range of the last two thirds: the first evaluations (before the goal) would flatten the rest
+            later = [h[key] for hist in runs.values() for h in hist[len(hist) // 3:] if h.get(key) is not None]
+            if key != "lam" and later:
+                low, high = min(later), max(later)
+                ax.set_ylim(low - 0.1 * (high - low + 1), high + 0.1 * (high - low + 1))
+        row[0].legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    return save_figure(fig, path)
