@@ -10,9 +10,10 @@ and the discounted human term ``H = sum gamma^t u_norm`` (with RUN's bound appli
 normaliser fit on RUN's own replay buffer, so the two read the same transitions, and also gives
 the learned ``u_norm``'s least-squares slope and correlation on the exact one over that buffer's
 steps that go on (1 and 1 for a ``u^_H`` that equals ``u_H`` up to a constant). ``--no-bound``
-scores the learned ``u^_H`` without the bound, to show what the bound takes away, and
-``--refit-epochs N ...`` goes on fitting ``u^_H`` on RUN's own answers for N more epochs each
-(cumulative, then the normaliser refit), to show whether a longer fit changes the answer.
+scores the learned ``u^_H`` without the bound, to show what the bound takes away.
+``--fresh-fits SEED ...`` fits a new ``u^_H`` from scratch on RUN's first ``--answers`` answers
+(all by default) for each seed, with RUN's final ``T^_A``, ``--members`` and ``--pessimism``, to
+show how much of the answer is the fit's seed and how much the answers themselves.
 
     python benchmarks/route_values.py runs/eps_d4_lam2_seed0 runs/sac_d4_seed0 runs/eps_oracle_d4_lam2_seed0 \
         --oracle --out route_values_d4_seed0.json
@@ -31,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 
 from eps_torchrl.evaluation.rollouts import load_trajectories
@@ -55,6 +56,17 @@ def eps_recipe():
     return module
 
 
+def build_learner(cfg: DictConfig, oracle: bool, **overrides: Any) -> Any:
+    """The preference learner RUN's recipe builds from its config ``cfg`` (untrained), with
+    ``overrides`` on top."""
+    register_schema()
+    # a constant lambda: the rebuilt reward is scored per unit of lambda, and a budget's dual
+    # variable would need the SAC run it was held to
+    fresh = {"run_dir": tempfile.mkdtemp(), "logger": {"backend": "none"}, "resume": None,
+             "lam_schedule": "constant", "lam_warmup": 0, "lam_budget": 0, "oracle": oracle, **overrides}
+    return eps_recipe().build(OmegaConf.merge(cfg, fresh)).run.preferences
+
+
 def rebuilt_learner(run: Path, oracle: bool = False) -> tuple[Any, float, dict[str, Any], TensorDictBase]:
     """RUN's preference learner as its recipe builds it (its ``shaping`` is the reshaped reward),
     SAC's gamma, RUN's config and RUN's replay buffer (flat, without stored ``u``). Learned: its
@@ -65,13 +77,7 @@ def rebuilt_learner(run: Path, oracle: bool = False) -> tuple[Any, float, dict[s
     if cfg.method != "eps" or cfg.oracle or cfg.domain.name not in ("d1", "d2", "d3", "d4"):
         raise ValueError(f"{run} is a {cfg.method} run (oracle={cfg.oracle}) on {cfg.domain.name}; "
                          "allowed: a learned EPS run on d1-d4")
-    register_schema()
-    # a constant lambda: the rebuilt reward is scored per unit of lambda, and a budget's dual
-    # variable would need the SAC run it was held to
-    fresh = {"run_dir": tempfile.mkdtemp(), "logger": {"backend": "none"}, "resume": None,
-             "lam_schedule": "constant", "lam_warmup": 0, "lam_budget": 0, "oracle": oracle}
-    built = eps_recipe().build(OmegaConf.merge(cfg, fresh))
-    learner = built.run.preferences
+    learner = build_learner(cfg, oracle)
     storage = restore_replay_buffer(state).storage
     data = storage[: storage.shape[0]].reshape(-1)
     data = data.exclude(SURROGATE)
@@ -151,12 +157,21 @@ def answers_accuracy(learner: Any, pairs: TensorDictBase, labels: torch.Tensor) 
     return preference_accuracy(learner.model.logits(pairs), labels)
 
 
-def refit_more(learner: Any, pairs: TensorDictBase, labels: torch.Tensor, data: TensorDictBase,
-               epochs: int, lr: float) -> None:
-    """Fits RUN's ``u^_H`` on RUN's own answers for ``epochs`` more epochs (a fresh AdamW, as each
-    of the run's rounds), then refits the normaliser on its buffer."""
-    RewardFitter(epochs=epochs, lr=lr)(learner.model, pairs, labels, seed=epochs)
+def fresh_fit(run: Path, data: TensorDictBase, seed: int, answered: int | None, members: int,
+              pessimism: float, epochs: int) -> tuple[Any, float]:
+    """A new ``u^_H`` (``members`` networks, initialised from ``seed``) fitted for ``epochs`` on RUN's
+    first ``answered`` answers, beside RUN's final ``T^_A``; its normaliser refit on RUN's buffer.
+    Returns the learner and its accuracy on those answers."""
+    state = load_checkpoint(run / "checkpoints" / "last.pt")
+    cfg = OmegaConf.create(state["config"])
+    learner = build_learner(cfg, oracle=False, seed=seed,
+                            preferences={"members": members, "pessimism": pessimism})
+    learner.model.dynamics.load_state_dict(preference_state(state)["dynamics"])
+    pairs, labels = answers(learner, run)
+    pairs, labels = pairs[:answered], labels[:answered]
+    RewardFitter(epochs=epochs, lr=cfg.preferences.reward_lr)(learner.model, pairs, labels, seed=seed)
     learner.shaping.refit(data[torch.randperm(data.shape[0])[:learner.schedule.normalizer_samples]])
+    return learner, answers_accuracy(learner, pairs, labels)
 
 
 def main() -> None:
@@ -166,12 +181,17 @@ def main() -> None:
                     help="runs whose evaluation episodes are the routes; the first is the reference")
     ap.add_argument("--oracle", action="store_true", help="also score with her exact u_H")
     ap.add_argument("--no-bound", action="store_true", help="also score the learned u^_H without the bound")
-    ap.add_argument("--refit-epochs", type=int, nargs="*", default=[],
-                    help="then fit u^_H on RUN's answers for this many more epochs, cumulatively (e.g. 40 160)")
+    ap.add_argument("--fresh-fits", type=int, nargs="*", default=[], metavar="SEED",
+                    help="also fit a new u^_H from scratch on RUN's answers, once per seed")
+    ap.add_argument("--answers", type=int, help="with --fresh-fits: the first this many answers (default all)")
+    ap.add_argument("--members", type=int, default=1, help="with --fresh-fits: ensemble members (default 1)")
+    ap.add_argument("--pessimism", type=float, default=0.0, help="with --fresh-fits: u = mean - this * std")
+    ap.add_argument("--epochs", type=int, default=100, help="with --fresh-fits: the fit's epochs (default 100)")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
-    if any(e <= 0 for e in args.refit_epochs):
-        ap.error(f"--refit-epochs {args.refit_epochs}: allowed: positive numbers of epochs")
+    for name in ("answers", "members", "epochs"):
+        if getattr(args, name) is not None and getattr(args, name) <= 0:
+            ap.error(f"--{name} {getattr(args, name)}: allowed: a positive number")
     torch.manual_seed(0)
     learner, gamma, cfg, data = rebuilt_learner(args.run)
     exact = rebuilt_learner(args.run, oracle=True)[0].shaping if args.oracle else None
@@ -193,12 +213,13 @@ def main() -> None:
         learner.shaping.bound = bound
     if exact is not None:
         found["scores"].append(scored("exact u_H", exact))
-    done = 0
-    for epochs in args.refit_epochs:
-        done += epochs
-        refit_more(learner, pairs, labels, data, epochs, cfg["preferences"]["reward_lr"])
-        found["scores"].append(scored(f"learned u^_H, {done} more epochs", learner.shaping,
-                                      answers_accuracy=answers_accuracy(learner, pairs, labels)))
+    for seed in args.fresh_fits:
+        fitted, accuracy = fresh_fit(args.run, data, seed, args.answers, args.members, args.pessimism,
+                                     args.epochs)
+        found["scores"].append(scored(f"a fresh u^_H, seed {seed}", fitted.shaping, answers_accuracy=accuracy,
+                                      fit={"seed": seed, "answers": args.answers or len(labels),
+                                           "members": args.members, "pessimism": args.pessimism,
+                                           "epochs": args.epochs}))
     for s in found["scores"]:
         cal = s.get("calibration")
         head = f"{args.run.name}, {s['surrogate']} (bound {s['bound']})"
