@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import importlib.util
 import json
 import os
 import re
@@ -11,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from helpers import REPO
 
 BENCHMARKS = REPO / "benchmarks"
@@ -71,3 +73,49 @@ def test_every_benchmark_answers_help(script: Path) -> None:
     done = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True, cwd=REPO)
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("usage:")
+
+
+def _script(name: str):
+    """``benchmarks/<name>.py`` as a module (benchmarks are scripts, not package modules)."""
+    spec = importlib.util.spec_from_file_location(f"benchmark_{name}", BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_routes_crossover_lambda_is_where_its_human_term_pays_for_its_lost_task_return() -> None:
+    crossover = _script("route_values").crossover
+    ref = {"A": 10.0, "H": 1.0}
+    assert crossover(ref, {"A": 8.0, "H": 2.0}) == pytest.approx(2.0)  # 10 + 2 * 1 = 8 + 2 * 2
+    assert crossover(ref, {"A": 8.0, "H": 1.0}) is None  # costs task return, pays no more: never
+    assert crossover(ref, {"A": 11.0, "H": 0.5}) == 0.0  # more task return: at every lambda
+
+
+def test_route_values_splits_a_runs_own_reward_into_task_return_and_human_term(tmp_path: Path) -> None:
+    from helpers import run_recipe, tiny_config
+
+    from eps_torchrl.evaluation.rollouts import load_trajectories
+
+    run = tmp_path / "eps"
+    run_recipe("eps_sac", tiny_config("eps_sac", run, "lam=2.0"))
+    rv = _script("route_values")
+    learner, gamma, cfg, _ = rv.rebuilt_learner(run)
+    own, again = rv.routes(learner.shaping, gamma, [run, run])
+    assert again["crossover_lam"] is None  # a route against itself
+    # A + lambda H is the run's own r~ of its evaluation episodes, discounted
+    ep = load_trajectories(run / "eval_trajectories.pt")[:20]
+    shaped = learner.shaping.shaped_reward(ep.reshape(-1).exclude("surrogate_u")).reshape(ep["mask"].shape)
+    discount = gamma ** torch.arange(shaped.shape[-1], dtype=shaped.dtype)
+    r_tilde = ((shaped * ep["mask"]) * discount).sum(-1).mean().item()
+    assert own["A"] + cfg["lam"] * own["H"] == pytest.approx(r_tilde, rel=1e-4, abs=1e-3)
+    # The command line: the exact u_H beside it, and a fresh fit on the first 10 answers
+    out = tmp_path / "routes.json"
+    subprocess.run([sys.executable, str(BENCHMARKS / "route_values.py"), str(run), str(run), "--oracle",
+                    "--fresh-fits", "0", "--answers", "10", "--out", str(out)], check=True, capture_output=True,
+                   cwd=REPO)
+    found = json.loads(out.read_text())
+    names = [s["surrogate"] for s in found["scores"]]
+    assert names == ["learned u^_H", "exact u_H", "a fresh u^_H, seed 0"]
+    assert found["scores"][0]["routes"][0]["A"] == pytest.approx(own["A"])
+    assert found["scores"][2]["fit"]["answers"] == 10 and -1 <= found["scores"][2]["calibration"][
+        "correlation_with_exact"] <= 1
