@@ -130,3 +130,20 @@ def test_the_grid_report_draws_lambda_over_training_only_for_runs_whose_lambda_m
     assert list(found) == ["d4"] and list(found["d4"]) == [moving.name]
     written = figures(runs, tmp_path, tmp_path / "figures")
     assert [p.name for p in written] == ["lambda_over_training.png"] and written[0].stat().st_size > 0
+
+
+def test_the_grid_report_tables_each_budget_run_against_its_target() -> None:
+    from eps_torchrl.reproduction.grid import Run
+    from eps_torchrl.reproduction.report import markdown, summarise
+
+    runs = [Run("eps", "d4", seed, 2.0) for seed in (0, 1)] + [Run("eps", "d4", 2, 1.0)]
+    common = {"lam_budget": 0.05, "lam_reference_return": 140.0, "lam_target_return": 133.0,
+              "explicability": 160.0, "pit_clearance": 3.4, "success_rate": 1.0}
+    results = {runs[0].name: {**common, "return_mean": 135.0, "lam_final": 6.0},
+               runs[1].name: {**common, "return_mean": 132.0, "lam_final": 0.5},
+               runs[2].name: {"return_mean": 140.0, "success_rate": 1.0}}  # a fixed lambda: no budget
+    budgets = summarise(runs, results)["budgets"]
+    assert [(b["seed"], b["met"]) for b in budgets] == [(0, True), (1, False)]
+    table = markdown(summarise(runs, results))
+    assert "| d4 | eps | 0 | 0.05 | 140.00 | 133.00 | 135.00 | yes | 6.00 | 160.00 | 3.40 |" in table
+    assert "| d4 | eps | 1 | 0.05 | 140.00 | 133.00 | 132.00 | no | 0.50 |" in table

@@ -172,7 +172,25 @@ def summarise(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> dict[s
                     "runs": len(found), "seeds_swept": len(sweeps),
                     "per_seed": [_seed_trend(sw) for sw in sweeps]}
     return {"rows": rows, "lambda_trends": trends, "claims": claims(runs, results),
-            "learned_minus_oracle": oracle_gaps(runs, results)}
+            "learned_minus_oracle": oracle_gaps(runs, results), "budgets": budget_rows(runs, results)}
+
+
+def budget_rows(runs: Sequence[Run], results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each run whose lambda was held to a return budget (``lam_schedule=auto``): its budget, the
+    reference and target returns, its final return and whether it met the target, the dual
+    variable after its last evaluation's step (``lam_final``), and its explicability and pit
+    clearance."""
+    rows = []
+    for r in runs:
+        found = results.get(r.name, {})
+        if found.get("lam_budget") is None:
+            continue
+        rows.append({"domain": r.domain, "method": r.method, "seed": r.seed, "lam_start": r.lam,
+                     "budget": found["lam_budget"], "reference_return": found["lam_reference_return"],
+                     "target_return": found["lam_target_return"], "return_mean": found["return_mean"],
+                     "met": found["return_mean"] >= found["lam_target_return"], "lam_final": found["lam_final"],
+                     "explicability": found.get("explicability"), "pit_clearance": found.get("pit_clearance")})
+    return rows
 
 
 def markdown(summary: dict[str, Any]) -> str:
@@ -218,6 +236,17 @@ def markdown(summary: dict[str, Any]) -> str:
                   "| domain | method | seed | lambdas | Spearman(lambda, return) | "
                   "Spearman(lambda, explicability) | lambda > 0: return | lambda > 0: explicability |",
                   "|---|---|---|---|---|---|---|---|", *per_seed]
+    if summary.get("budgets"):
+        lines += ["", "Lambda held to a return budget (`lam_schedule=auto`): the target is (1 − budget) × the "
+                  "SAC run's return at the same seed; met: the final return is at or above it.", "",
+                  "| domain | method | seed | budget | SAC's return | target | return | met | "
+                  "lambda after the last step | explicability | pit clearance |", "|---" * 11 + "|"]
+        for b in summary["budgets"]:
+            expl, clear = (f"{b[k]:.2f}" if b[k] is not None else ""
+                           for k in ("explicability", "pit_clearance"))
+            lines.append(f"| {b['domain']} | {b['method']} | {b['seed']} | {b['budget']:g} | "
+                         f"{b['reference_return']:.2f} | {b['target_return']:.2f} | {b['return_mean']:.2f} | "
+                         f"{'yes' if b['met'] else 'no'} | {b['lam_final']:.2f} | {expl} | {clear} |")
     lines += claims_markdown(summary.get("claims", ()), summary.get("learned_minus_oracle", ()))
     return "\n".join(lines) + "\n"
 
