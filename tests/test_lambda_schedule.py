@@ -141,7 +141,7 @@ def test_the_grid_report_tables_each_budget_run_against_its_target() -> None:
               "explicability": 160.0, "pit_clearance": 3.4, "success_rate": 1.0}
     results = {runs[0].name: {**common, "return_mean": 135.0, "lam_final": 6.0},
                runs[1].name: {**common, "return_mean": 132.0, "lam_final": 0.5},
-               runs[2].name: {"return_mean": 140.0, "success_rate": 1.0}}  # a fixed lambda: no budget
+               runs[2].name: {"return_mean": 140.0, "explicability": 139.0}}  # a fixed lambda: no budget
     budgets = summarise(runs, results)["budgets"]
     assert [(b["seed"], b["met"]) for b in budgets] == [(0, True), (1, False)]
     table = markdown(summarise(runs, results))
