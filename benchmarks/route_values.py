@@ -3,17 +3,19 @@ which it would prefer one route to another.
 
 Rebuilds RUN's final ``u^_H`` and normaliser (learned EPS) exactly as its recipe does, and scores
 the evaluation episodes of each PATHS run: the discounted task return ``A = sum gamma^t r_A``
-and the discounted human term ``H = sum gamma^t u_norm`` (with RUN's bound applied), so that
+and the discounted human term ``H = sum gamma^t u_norm`` (with RUN's bound, if any), so that
 ``r~`` of a route is ``A + lambda H`` at any lambda. For two routes P and Q with
 ``H_P > H_Q``, ``r~`` prefers P once ``lambda > (A_Q - A_P) / (H_P - H_Q)``: the route's
-*crossover lambda*. ``--oracle`` does the same with her exact ``u_H`` in place of ``u^_H``, its
-normaliser fit on RUN's own replay buffer, so the two read the same transitions, and also gives
+*crossover lambda* (if ``H_P < H_Q``, P wins only below it). ``--oracle`` does the same with her
+exact ``u_H`` (no bound) in place of ``u^_H``, its normaliser fit on RUN's own replay buffer, so
+the two read the same transitions, and also gives
 the learned ``u_norm``'s least-squares slope and correlation on the exact one over that buffer's
 steps that go on (1 and 1 for a ``u^_H`` that equals ``u_H`` up to a constant). ``--no-bound``
 scores the learned ``u^_H`` without the bound, to show what the bound takes away.
 ``--fresh-fits SEED ...`` fits a new ``u^_H`` from scratch on RUN's first ``--answers`` answers
-(all by default) for each seed, with RUN's final ``T^_A``, ``--members`` and ``--pessimism``, to
-show how much of the answer is the fit's seed and how much the answers themselves.
+(all by default; skipped answers are not counted) for each seed, with RUN's final ``T^_A``,
+``--members`` and ``--pessimism``, to show how much of the answer is the fit's seed and how much
+the answers themselves. ``--episodes`` (default 20) evaluation episodes score each route.
 
     python benchmarks/route_values.py runs/eps_d4_lam2_seed0 runs/sac_d4_seed0 runs/eps_oracle_d4_lam2_seed0 \
         --oracle --out route_values_d4_seed0.json
@@ -29,6 +31,7 @@ import importlib.util
 import json
 import tempfile
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import torch
@@ -40,7 +43,7 @@ from eps_torchrl.preferences import PreferenceDataset
 from eps_torchrl.preferences.models import preference_accuracy
 from eps_torchrl.preferences.preference_model import RewardFitter
 from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
-from eps_torchrl.training.config import register_schema
+from eps_torchrl.training.config import SYNTHETIC_HUMANS, register_schema
 from eps_torchrl.training.trained import preference_state
 from eps_torchrl.transforms import ReshapedReward
 from eps_torchrl.transforms.reshaped_reward import SURROGATE
@@ -48,7 +51,11 @@ from eps_torchrl.transforms.reshaped_reward import SURROGATE
 REPO = Path(__file__).resolve().parents[1]
 
 
-def eps_recipe():
+# The rebuilt runs' folders (the recipe writes its config there), removed when the script ends.
+SCRATCH = tempfile.TemporaryDirectory(prefix="route_values_")
+
+
+def eps_recipe() -> ModuleType:
     """``recipes/eps_sac.py`` as a module (recipes are scripts, not package modules)."""
     spec = importlib.util.spec_from_file_location("recipe_eps_sac", REPO / "recipes" / "eps_sac.py")
     module = importlib.util.module_from_spec(spec)
@@ -62,8 +69,11 @@ def build_learner(cfg: DictConfig, oracle: bool, **overrides: Any) -> Any:
     register_schema()
     # a constant lambda: the rebuilt reward is scored per unit of lambda, and a budget's dual
     # variable would need the SAC run it was held to
-    fresh = {"run_dir": tempfile.mkdtemp(), "logger": {"backend": "none"}, "resume": None,
-             "lam_schedule": "constant", "lam_warmup": 0, "lam_budget": 0, "oracle": oracle, **overrides}
+    # no comparison runs (their episodes are not needed here, and a moved grid's relative paths
+    # would not be found)
+    fresh = {"run_dir": tempfile.mkdtemp(dir=SCRATCH.name), "logger": {"backend": "none"}, "resume": None,
+             "lam_schedule": "constant", "lam_warmup": 0, "lam_budget": 0, "oracle": oracle,
+             "compare": {"sac_run": None, "expected_run": None}, **overrides}
     return eps_recipe().build(OmegaConf.merge(cfg, fresh)).run.preferences
 
 
@@ -77,6 +87,9 @@ def rebuilt_learner(run: Path, oracle: bool = False) -> tuple[Any, float, dict[s
     if cfg.method != "eps" or cfg.oracle or cfg.domain.name not in ("d1", "d2", "d3", "d4"):
         raise ValueError(f"{run} is a {cfg.method} run (oracle={cfg.oracle}) on {cfg.domain.name}; "
                          "allowed: a learned EPS run on d1-d4")
+    if cfg.human.kind not in SYNTHETIC_HUMANS:  # rebuilding would start her labelling service
+        raise ValueError(f"{run} was labelled by human.kind={cfg.human.kind!r}; allowed: a synthetic human "
+                         f"{sorted(SYNTHETIC_HUMANS)}")
     learner = build_learner(cfg, oracle)
     storage = restore_replay_buffer(state).storage
     data = storage[: storage.shape[0]].reshape(-1)
@@ -92,8 +105,9 @@ def rebuilt_learner(run: Path, oracle: bool = False) -> tuple[Any, float, dict[s
 
 @torch.no_grad()
 def route_terms(shaping: ReshapedReward, gamma: float, paths_run: Path, episodes: int = 20) -> dict[str, Any]:
-    """Mean discounted ``r_A`` (A) and ``u_norm`` (H, bound applied) over the first ``episodes``
-    evaluation episodes of ``paths_run``."""
+    """Mean discounted ``r_A`` (A) and ``u_norm`` (H, with ``shaping``'s bound: the learned
+    reward's, none for the exact ``u_H``) over the first ``episodes`` evaluation episodes of
+    ``paths_run``."""
     ep = load_trajectories(paths_run / "eval_trajectories.pt")[:episodes]
     mask = ep["mask"]
     flat = ep.reshape(-1).exclude(SURROGATE)
@@ -105,33 +119,39 @@ def route_terms(shaping: ReshapedReward, gamma: float, paths_run: Path, episodes
         shaping.lam, shaping.task_weight = lam, weight
     task = ep["next", "reward"].reshape(mask.shape)
     discount = gamma ** torch.arange(mask.shape[-1], dtype=human.dtype)
-    return {"paths_of": paths_run.name, "episodes": int(mask.shape[0]),
+    return {"paths_of": paths_run.name, "path": str(paths_run), "episodes": int(mask.shape[0]),
             "A": ((task * mask) * discount).sum(-1).mean().item(),
             "H": ((human * mask) * discount).sum(-1).mean().item(),
             "length": mask.sum(-1).float().mean().item()}
 
 
-def crossover(ref: dict[str, Any], other: dict[str, Any]) -> float | None:
-    """The lambda above which ``r~`` prefers ``other``'s route to ``ref``'s (None: never, its
-    human term is no higher; 0: at every lambda)."""
+def crossover(ref: dict[str, Any], other: dict[str, Any]) -> tuple[float | None, str]:
+    """Where ``r~ = A + lambda H`` (lambda >= 0) prefers ``other``'s route to ``ref``'s: the lambda
+    at which the two are equal, and on which side ``other`` wins ("above" or "below" it), or
+    (None, "always" / "never" / "tie") where no lambda >= 0 changes the order."""
     gain_h, loss_a = other["H"] - ref["H"], ref["A"] - other["A"]
-    if gain_h <= 0:
-        return 0.0 if loss_a < 0 else None
-    return max(loss_a / gain_h, 0.0)
+    if gain_h == 0:
+        return None, "always" if loss_a < 0 else ("never" if loss_a > 0 else "tie")
+    lam = loss_a / gain_h
+    if lam <= 0:  # the order at lambda 0 holds at every lambda
+        return None, "always" if gain_h > 0 else "never"
+    return lam, "above" if gain_h > 0 else "below"
 
 
-def routes(shaping: ReshapedReward, gamma: float, paths: list[Path]) -> list[dict[str, Any]]:
-    """Every route's A and H under ``shaping``, and each route's crossover lambda against the first."""
-    rows = [route_terms(shaping, gamma, p) for p in paths]
+def routes(shaping: ReshapedReward, gamma: float, paths: list[Path], episodes: int) -> list[dict[str, Any]]:
+    """Every route's A and H under ``shaping``, and each route's crossover lambda against the first
+    (``crossover_lam``, and ``other_preferred``: on which side of it)."""
+    rows = [route_terms(shaping, gamma, p, episodes) for p in paths]
     for r in rows[1:]:
-        r["crossover_lam"] = crossover(rows[0], r)
+        r["crossover_lam"], r["other_preferred"] = crossover(rows[0], r)
     return rows
 
 
 @torch.no_grad()
 def calibration(learned: ReshapedReward, exact: ReshapedReward, data: TensorDictBase,
                 n: int = 8192) -> dict[str, float]:
-    """The learned ``u_norm``'s least-squares slope and correlation on the exact ``u_norm``, over
+    """The learned ``u_norm``'s least-squares slope and correlation on the exact ``u_norm`` (both
+    before any bound), over
     ``n`` of ``data``'s steps that do not end an episode (where both are compared without the
     saturated goal and pit steps)."""
     order = torch.randperm(data.shape[0], generator=torch.Generator().manual_seed(0))  # one sample for all
@@ -158,10 +178,10 @@ def answers_accuracy(learner: Any, pairs: TensorDictBase, labels: torch.Tensor) 
 
 
 def fresh_fit(run: Path, data: TensorDictBase, seed: int, answered: int | None, members: int,
-              pessimism: float, epochs: int) -> tuple[Any, float]:
+              pessimism: float, epochs: int) -> tuple[Any, float, int]:
     """A new ``u^_H`` (``members`` networks, initialised from ``seed``) fitted for ``epochs`` on RUN's
     first ``answered`` answers, beside RUN's final ``T^_A``; its normaliser refit on RUN's buffer.
-    Returns the learner and its accuracy on those answers."""
+    Returns the learner, its accuracy on those answers and how many it fitted."""
     state = load_checkpoint(run / "checkpoints" / "last.pt")
     cfg = OmegaConf.create(state["config"])
     learner = build_learner(cfg, oracle=False, seed=seed,
@@ -171,7 +191,7 @@ def fresh_fit(run: Path, data: TensorDictBase, seed: int, answered: int | None, 
     pairs, labels = pairs[:answered], labels[:answered]
     RewardFitter(epochs=epochs, lr=cfg.preferences.reward_lr)(learner.model, pairs, labels, seed=seed)
     learner.shaping.refit(data[torch.randperm(data.shape[0])[:learner.schedule.normalizer_samples]])
-    return learner, answers_accuracy(learner, pairs, labels)
+    return learner, answers_accuracy(learner, pairs, labels), len(labels)
 
 
 def main() -> None:
@@ -187,23 +207,26 @@ def main() -> None:
     ap.add_argument("--members", type=int, default=1, help="with --fresh-fits: ensemble members (default 1)")
     ap.add_argument("--pessimism", type=float, default=0.0, help="with --fresh-fits: u = mean - this * std")
     ap.add_argument("--epochs", type=int, default=100, help="with --fresh-fits: the fit's epochs (default 100)")
+    ap.add_argument("--episodes", type=int, default=20, help="evaluation episodes per route (default 20)")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
-    for name in ("answers", "members", "epochs"):
+    for name in ("answers", "members", "epochs", "episodes"):
         if getattr(args, name) is not None and getattr(args, name) <= 0:
             ap.error(f"--{name} {getattr(args, name)}: allowed: a positive number")
-    torch.manual_seed(0)
     learner, gamma, cfg, data = rebuilt_learner(args.run)
     exact = rebuilt_learner(args.run, oracle=True)[0].shaping if args.oracle else None
 
     def scored(name: str, shaping: ReshapedReward, **extra: Any) -> dict[str, Any]:
-        row = {"surrogate": name, "bound": shaping.bound, **extra, "routes": routes(shaping, gamma, args.paths)}
+        row = {"surrogate": name, "bound": shaping.bound, **extra,
+               "routes": routes(shaping, gamma, args.paths, args.episodes)}
         if exact is not None and shaping is not exact:
             row["calibration"] = calibration(shaping, exact, data)
         return row
 
     pairs, labels = answers(learner, args.run)
-    found = {"run": args.run.name, "run_lam": cfg["lam"],
+    final = json.loads((args.run / "eval.json").read_text()) if (args.run / "eval.json").is_file() else {}
+    found = {"run": args.run.name, "run_path": str(args.run), "run_lam_start": cfg["lam"],
+             "run_lam_final": final.get("lam_final", cfg["lam"]),  # a budget's dual ends elsewhere
              "run_lam_schedule": cfg.get("lam_schedule", "constant"), "gamma": gamma,
              "scores": [scored("learned u^_H", learner.shaping,
                                answers_accuracy=answers_accuracy(learner, pairs, labels))]}
@@ -214,10 +237,10 @@ def main() -> None:
     if exact is not None:
         found["scores"].append(scored("exact u_H", exact))
     for seed in args.fresh_fits:
-        fitted, accuracy = fresh_fit(args.run, data, seed, args.answers, args.members, args.pessimism,
-                                     args.epochs)
+        fitted, accuracy, used = fresh_fit(args.run, data, seed, args.answers, args.members, args.pessimism,
+                                           args.epochs)
         found["scores"].append(scored(f"a fresh u^_H, seed {seed}", fitted.shaping, answers_accuracy=accuracy,
-                                      fit={"seed": seed, "answers": args.answers or len(labels),
+                                      fit={"seed": seed, "answers": used,
                                            "members": args.members, "pessimism": args.pessimism,
                                            "epochs": args.epochs}))
     for s in found["scores"]:
@@ -230,10 +253,14 @@ def main() -> None:
             head += f", accuracy on its answers {s['answers_accuracy']:.3f}"
         print(head)
         for r in s["routes"]:
-            cross = r.get("crossover_lam", "reference")
-            cross = "never" if cross is None else (f"{cross:.2f}" if isinstance(cross, float) else cross)
-            print(f"  route of {r['paths_of']}: A {r['A']:+.2f}, H {r['H']:+.2f}, length {r['length']:.1f}, "
-                  f"crossover lambda {cross}")
+            if "other_preferred" not in r:
+                cross = "the reference"
+            elif r["crossover_lam"] is None:
+                cross = f"preferred to the reference: {r['other_preferred']}"
+            else:
+                cross = f"preferred {r['other_preferred']} lambda {r['crossover_lam']:.2f}"
+            print(f"  route of {r['paths_of']}: A {r['A']:+.2f}, H {r['H']:+.2f}, "
+                  f"length {r['length']:.1f}, {cross}")
     if args.out:
         args.out.write_text(json.dumps(found, indent=1) + "\n")
 

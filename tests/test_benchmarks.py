@@ -10,6 +10,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 import torch
@@ -75,7 +76,7 @@ def test_every_benchmark_answers_help(script: Path) -> None:
     assert done.stdout.startswith("usage:")
 
 
-def _script(name: str):
+def _script(name: str) -> ModuleType:
     """``benchmarks/<name>.py`` as a module (benchmarks are scripts, not package modules)."""
     spec = importlib.util.spec_from_file_location(f"benchmark_{name}", BENCHMARKS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
@@ -86,22 +87,26 @@ def _script(name: str):
 def test_a_routes_crossover_lambda_is_where_its_human_term_pays_for_its_lost_task_return() -> None:
     crossover = _script("route_values").crossover
     ref = {"A": 10.0, "H": 1.0}
-    assert crossover(ref, {"A": 8.0, "H": 2.0}) == pytest.approx(2.0)  # 10 + 2 * 1 = 8 + 2 * 2
-    assert crossover(ref, {"A": 8.0, "H": 1.0}) is None  # costs task return, pays no more: never
-    assert crossover(ref, {"A": 11.0, "H": 0.5}) == 0.0  # more task return: at every lambda
+    assert crossover(ref, {"A": 8.0, "H": 2.0}) == (pytest.approx(2.0), "above")  # 10 + 2 * 1 = 8 + 2 * 2
+    assert crossover(ref, {"A": 11.0, "H": 0.5}) == (pytest.approx(2.0), "below")  # 10 + 2 * 1 = 11 + 2 * 0.5
+    assert crossover(ref, {"A": 8.0, "H": 1.0}) == (None, "never")  # costs task return, pays no more
+    assert crossover(ref, {"A": 8.0, "H": 0.5}) == (None, "never")
+    assert crossover(ref, {"A": 11.0, "H": 1.5}) == (None, "always")
+    assert crossover(ref, {"A": 10.0, "H": 1.0}) == (None, "tie")
 
 
 def test_route_values_splits_a_runs_own_reward_into_task_return_and_human_term(tmp_path: Path) -> None:
     from helpers import run_recipe, tiny_config
 
     from eps_torchrl.evaluation.rollouts import load_trajectories
+    from eps_torchrl.preferences import PreferenceDataset
 
     run = tmp_path / "eps"
     run_recipe("eps_sac", tiny_config("eps_sac", run, "lam=2.0"))
     rv = _script("route_values")
     learner, gamma, cfg, _ = rv.rebuilt_learner(run)
-    own, again = rv.routes(learner.shaping, gamma, [run, run])
-    assert again["crossover_lam"] is None  # a route against itself
+    own, again = rv.routes(learner.shaping, gamma, [run, run], episodes=20)
+    assert (again["crossover_lam"], again["other_preferred"]) == (None, "tie")  # a route against itself
     # A + lambda H is the run's own r~ of its evaluation episodes, discounted
     ep = load_trajectories(run / "eval_trajectories.pt")[:20]
     shaped = learner.shaping.shaped_reward(ep.reshape(-1).exclude("surrogate_u")).reshape(ep["mask"].shape)
@@ -119,3 +124,9 @@ def test_route_values_splits_a_runs_own_reward_into_task_return_and_human_term(t
     assert found["scores"][0]["routes"][0]["A"] == pytest.approx(own["A"])
     assert found["scores"][2]["fit"]["answers"] == 10 and -1 <= found["scores"][2]["calibration"][
         "correlation_with_exact"] <= 1
+    # more answers asked for than the run has: the fit records what it used
+    subprocess.run([sys.executable, str(BENCHMARKS / "route_values.py"), str(run), str(run),
+                    "--fresh-fits", "0", "--answers", "10000", "--out", str(out)],
+                   check=True, capture_output=True, cwd=REPO)
+    used = json.loads(out.read_text())["scores"][1]["fit"]["answers"]
+    assert used == len(PreferenceDataset.load(run / "preferences.npz").trainable()[1]) < 10000

@@ -238,7 +238,8 @@ def markdown(summary: dict[str, Any]) -> str:
                   "|---|---|---|---|---|---|---|---|", *per_seed]
     if summary.get("budgets"):
         lines += ["", "Lambda held to a return budget (`lam_schedule=auto`): the target is (1 − budget) × the "
-                  "SAC run's return at the same seed; met: the final return is at or above it.", "",
+                  "return of its reference SAC run (`compare.sac_run`; in the grid, SAC at the same seed); "
+                  "met: the final return is at or above it.", "",
                   "| domain | method | seed | budget | SAC's return | target | return | met | "
                   "lambda after the last step | explicability | pit clearance |", "|---" * 11 + "|"]
         for b in summary["budgets"]:
@@ -335,6 +336,8 @@ def lambda_curves(runs: Sequence[Run], at: Callable[[Run], Path]) -> dict[str, d
 def save_lambda_over_training(curves: Mapping[str, Mapping[str, list[dict]]], path: Path) -> Path:
     """One row per domain: lambda, the evaluation return (with a budget's target return, dashed)
     and explicability against frames, one line per run."""
+    if not curves:
+        raise ValueError("curves is empty; allowed: at least one domain with a run whose lambda moved")
     panels = (("lam", "lambda"), ("return_mean", "evaluation return"),
               ("explicability", "explicability (her S_H)"))
     fig, axes = plt.subplots(len(curves), len(panels), figsize=(11, 2.6 * len(curves)), squeeze=False)
@@ -354,6 +357,9 @@ def save_lambda_over_training(curves: Mapping[str, Mapping[str, list[dict]]], pa
             ax.tick_params(labelsize=7)
             # the range of the last two thirds: the first evaluations (before the goal) would flatten the rest
             later = [h[key] for hist in runs.values() for h in hist[len(hist) // 3:] if h.get(key) is not None]
+            if key == "return_mean":  # the budgets' targets stay in view
+                later += [h["lam_target_return"] for hist in runs.values() for h in hist
+                          if h.get("lam_target_return") is not None]
             if key != "lam" and later:
                 low, high = min(later), max(later)
                 ax.set_ylim(low - 0.1 * (high - low + 1), high + 0.1 * (high - low + 1))
