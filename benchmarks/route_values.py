@@ -67,10 +67,9 @@ def build_learner(cfg: DictConfig, oracle: bool, **overrides: Any) -> Any:
     """The preference learner RUN's recipe builds from its config ``cfg`` (untrained), with
     ``overrides`` on top."""
     register_schema()
-    # a constant lambda: the rebuilt reward is scored per unit of lambda, and a budget's dual
-    # variable would need the SAC run it was held to
-    # no comparison runs (their episodes are not needed here, and a moved grid's relative paths
-    # would not be found)
+    # A constant lambda: the rebuilt reward is scored per unit of lambda, and a budget's dual
+    # variable would need the SAC run it was held to. No comparison runs: their episodes are not
+    # needed here, and a moved grid's relative paths would not be found.
     fresh = {"run_dir": tempfile.mkdtemp(dir=SCRATCH.name), "logger": {"backend": "none"}, "resume": None,
              "lam_schedule": "constant", "lam_warmup": 0, "lam_budget": 0, "oracle": oracle,
              "compare": {"sac_run": None, "expected_run": None}, **overrides}
@@ -92,8 +91,7 @@ def rebuilt_learner(run: Path, oracle: bool = False) -> tuple[Any, float, dict[s
                          f"{sorted(SYNTHETIC_HUMANS)}")
     learner = build_learner(cfg, oracle)
     storage = restore_replay_buffer(state).storage
-    data = storage[: storage.shape[0]].reshape(-1)
-    data = data.exclude(SURROGATE)
+    data = storage[: storage.shape[0]].reshape(-1).exclude(SURROGATE)
     if oracle:  # her exact u_H over the same transitions the learned u^_H was normalised on
         learner.shaping.refit(data)
     else:
