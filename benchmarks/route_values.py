@@ -27,6 +27,7 @@ scores a fixed set of paths under a run's own shaped reward.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import json
 import tempfile
@@ -42,9 +43,9 @@ from eps_torchrl.evaluation.rollouts import load_trajectories
 from eps_torchrl.preferences import PreferenceDataset
 from eps_torchrl.preferences.models import preference_accuracy
 from eps_torchrl.preferences.preference_model import RewardFitter
-from eps_torchrl.training.checkpoint import load_checkpoint, restore_replay_buffer
+from eps_torchrl.training.checkpoint import restore_replay_buffer
 from eps_torchrl.training.config import SYNTHETIC_HUMANS, register_schema
-from eps_torchrl.training.trained import preference_state
+from eps_torchrl.training.trained import load_run_checkpoint, preference_state
 from eps_torchrl.transforms import ReshapedReward
 from eps_torchrl.transforms.reshaped_reward import SURROGATE
 
@@ -53,6 +54,12 @@ REPO = Path(__file__).resolve().parents[1]
 
 # The rebuilt runs' folders (the recipe writes its config there), removed when the script ends.
 SCRATCH = tempfile.TemporaryDirectory(prefix="route_values_")
+
+
+@functools.cache
+def run_state(run: Path) -> dict[str, Any]:
+    """RUN's checkpoint, read once however many rewards are rebuilt from it (read-only here)."""
+    return load_run_checkpoint(run, key="run")
 
 
 def eps_recipe() -> ModuleType:
@@ -81,7 +88,7 @@ def rebuilt_learner(run: Path, oracle: bool = False) -> tuple[Any, float, dict[s
     SAC's gamma, RUN's config and RUN's replay buffer (flat, without stored ``u``). Learned: its
     final ``u^_H`` and normaliser loaded. ``oracle``: her exact ``u_H``, normalised over that
     buffer (the transitions RUN trained on)."""
-    state = load_checkpoint(run / "checkpoints" / "last.pt")
+    state = run_state(run)
     cfg = OmegaConf.create(state["config"])
     if cfg.method != "eps" or cfg.oracle or cfg.domain.name not in ("d1", "d2", "d3", "d4"):
         raise ValueError(f"{run} is a {cfg.method} run (oracle={cfg.oracle}) on {cfg.domain.name}; "
@@ -180,7 +187,7 @@ def fresh_fit(run: Path, data: TensorDictBase, seed: int, answered: int | None, 
     """A new ``u^_H`` (``members`` networks, initialised from ``seed``) fitted for ``epochs`` on RUN's
     first ``answered`` answers, beside RUN's final ``T^_A``; its normaliser refit on RUN's buffer.
     Returns the learner, its accuracy on those answers and how many it fitted."""
-    state = load_checkpoint(run / "checkpoints" / "last.pt")
+    state = run_state(run)
     cfg = OmegaConf.create(state["config"])
     learner = build_learner(cfg, oracle=False, seed=seed,
                             preferences={"members": members, "pessimism": pessimism})
