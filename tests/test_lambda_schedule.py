@@ -45,6 +45,8 @@ def test_a_schedule_that_cannot_work_is_refused(args: tuple, message: str) -> No
     (["lam_schedule=auto", "lam_budget=1.2"], "lam_budget=1.2 is not allowed with lam_schedule=auto"),
     (["lam_schedule=auto", "lam_budget=0.03"], "lam_schedule=auto needs compare.sac_run="),
     (["lam_budget=0.03"], "lam_budget=0.03 does nothing with lam_schedule=constant"),
+    (["lam_schedule=auto", "lam_budget=0.03", "lam_hold_success=0"],
+     "lam_hold_evals=3, lam_hold_success=0.0 are not"),
 ])
 def test_a_bad_schedule_is_refused_in_one_line_before_anything_is_written(tmp_path: Path, overrides: list[str],
                                                                            message: str) -> None:
@@ -65,12 +67,13 @@ def test_an_eps_run_warms_lambda_up_logs_it_and_resumes_on_the_same_schedule(tmp
 
 
 def test_a_dual_lambda_falls_below_the_budget_rises_above_it_and_stays_in_bounds() -> None:
-    dual = DualLambda(1.0, budget=0.05, reference=100.0)
+    dual = DualLambda(1.0, budget=0.05, reference=100.0, hold_evals=1, hold_success=0.5)
     assert dual.target == pytest.approx(95.0) and dual(0) == 1.0
     seen = dual.observe(-30.0, success_rate=0.25)  # the task not learned yet: lambda holds
     assert seen["lam_slack"] == pytest.approx(-125.0) and dual.lam == 1.0 and not dual.learned
-    dual.observe(97.5, success_rate=0.5)  # learned; half a budget above: half a step up
-    assert dual.learned and dual.lam == pytest.approx(math.exp(0.25))
+    assert seen["lam_held"] == 1.0
+    seen = dual.observe(97.5, success_rate=0.5)  # learned; half a budget above: half a step up
+    assert dual.learned and dual.lam == pytest.approx(math.exp(0.25)) and seen["lam_held"] == 0.0
     seen = dual.observe(90.0)  # 5 below the target: one budget's width, the full step down
     assert seen["lam_slack"] == pytest.approx(-5.0) and dual.lam == pytest.approx(math.exp(-0.25))
     for _ in range(50):
@@ -84,10 +87,24 @@ def test_a_dual_lambda_falls_below_the_budget_rises_above_it_and_stays_in_bounds
     assert again(123) == 10.0
 
 
+def test_a_burst_of_early_successes_does_not_end_the_hold_nor_does_a_reload() -> None:
+    """D1's early learning: the goal at every episode of one evaluation, then lost again."""
+    dual = DualLambda(2.0, budget=0.05, reference=100.0)  # held until 3 evaluations in a row at >= 0.9
+    for success in (1.0, 0.4, 0.0, 1.0, 0.9):
+        dual.observe(-25.0, success_rate=success)
+    assert dual.lam == 2.0 and not dual.learned and dual.streak == 2
+    reloaded = DualLambda(2.0, budget=0.05, reference=100.0)
+    reloaded.load_state_dict(dual.state_dict())  # a resumed run keeps its streak
+    seen = reloaded.observe(90.0, success_rate=1.0)  # the third in a row ends the hold and steps
+    assert reloaded.learned and seen["lam_held"] == 0.0 and reloaded.lam == pytest.approx(2.0 * math.exp(-0.5))
+
+
 @pytest.mark.parametrize("args, message", [
     ((1.0, 0.0, 100.0), "lam_budget=0.0 is not allowed; allowed: a share of the reference return in (0, 1)"),
     ((1.0, 1.5, 100.0), "lam_budget=1.5 is not allowed"),
     ((1.0, 0.03, -5.0), "the reference return -5.0 is not allowed for lam_schedule=auto"),
+    ((1.0, 0.03, 100.0, 0.5, 0.01, 10.0, 0), "lam_hold_evals=0, lam_hold_success=0.9 are not allowed"),
+    ((1.0, 0.03, 100.0, 0.5, 0.01, 10.0, 3, 1.5), "lam_hold_evals=3, lam_hold_success=1.5 are not allowed"),
 ])
 def test_a_dual_lambda_that_cannot_work_is_refused(args: tuple, message: str) -> None:
     with pytest.raises(ValueError, match=re.escape(message)):

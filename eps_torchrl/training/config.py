@@ -163,6 +163,9 @@ def _check_lam_budget(cfg: DictConfig) -> None:
             raise ConfigError(f"lam_budget={cfg.lam_budget} does nothing with lam_schedule={cfg.lam_schedule}; "
                               "allowed: lam_schedule=auto, or lam_budget=0")
         return
+    if not (int(cfg.lam_hold_evals) == cfg.lam_hold_evals >= 1 and 0 < cfg.lam_hold_success <= 1):
+        raise ConfigError(f"lam_hold_evals={cfg.lam_hold_evals}, lam_hold_success={cfg.lam_hold_success} are "
+                          "not allowed; allowed: a whole number of evaluations >= 1, a success rate in (0, 1]")
     if not 0 < cfg.lam_budget < 1:
         raise ConfigError(f"lam_budget={cfg.lam_budget} is not allowed with lam_schedule=auto; allowed: the "
                           "share of SAC's return given up for explicability, in (0, 1), e.g. lam_budget=0.03")
@@ -264,6 +267,10 @@ class PreferenceRecipeConfig(RecipeConfig):
     lam_warmup_shape: str = "linear"  # linear | cosine (a half cosine: slow start, slow end)
     # lam_schedule=auto: the share of compare.sac_run's evaluation return given up for her, in (0, 1)
     lam_budget: float = 0.0
+    # lam_schedule=auto: lambda holds at lam until lam_hold_evals evaluations in a row succeed at
+    # least lam_hold_success of the time (the task learned); the dual steps from then on
+    lam_hold_evals: int = 3
+    lam_hold_success: float = 0.9
     # weight of r_A in r~ = task_weight * r_A + lam * u_norm: 1 for EPS, 0 for DRLHP (u alone)
     task_weight: float = 1.0
     human: HumanConfig = field(default_factory=HumanConfig)

@@ -23,7 +23,8 @@ ORACLE_DRAWS = 1024
 # What a resumed run must share with its checkpoint. The labelling service's address and
 # token (human.web) may change between sittings; who labels may not.
 PREFERENCE_RESUME_KEYS = ("method", "domain", "seed", "lam", "lam_schedule", "lam_warmup", "lam_warmup_shape",
-                          "lam_budget", "task_weight", "oracle", "sac", "collect",
+                          "lam_budget", "lam_hold_evals", "lam_hold_success", "task_weight", "oracle", "sac",
+                          "collect",
                           "preferences", "human.kind", "human.beta", "human.mistake_rate", "human.equal_margin",
                           "human.skip_threshold", "human.myopic_discount", "human.deterministic",
                           "human.belief", "human.web.db")
@@ -55,7 +56,8 @@ def lambda_schedule(cfg: DictConfig) -> LambdaSchedule | DualLambda:
     read from ``compare.sac_run``'s ``eval.json`` (the config checks have made sure it is there)."""
     if cfg.lam_schedule != "auto":
         return LambdaSchedule(cfg.lam, cfg.lam_schedule, cfg.lam_warmup, cfg.lam_warmup_shape)
-    return DualLambda(cfg.lam, cfg.lam_budget, finished_return(cfg.compare.sac_run))
+    return DualLambda(cfg.lam, cfg.lam_budget, finished_return(cfg.compare.sac_run),
+                      hold_evals=cfg.lam_hold_evals, hold_success=cfg.lam_hold_success)
 
 
 def held_out_labelers(domain: Domain, cfg: DictConfig) -> Callable[[int], Any] | None:
@@ -83,7 +85,8 @@ def preference_results(learner: PreferenceLearner, domain: Domain, her: Any, cfg
     if isinstance(learner.lam_schedule, DualLambda):  # where the dual variable ended, and what held it
         dual = learner.lam_schedule
         extra.update(lam_final=dual.lam, lam_budget=dual.budget, lam_reference_return=dual.reference,
-                     lam_target_return=dual.target)
+                     lam_target_return=dual.target, lam_hold_evals=dual.hold_evals,
+                     lam_hold_success=dual.hold_success, lam_held_to_the_end=not dual.learned)
     if shaping.bound != "none":
         extra["bound_steps"] = shaping.bound_steps
     if len(learner.dataset):

@@ -57,17 +57,20 @@ class DualLambda:
     ``log lam += rate * clip(slack / (budget * |reference|), -1, 1)``, ``slack = J - target``:
     at most a factor ``e ** rate`` per evaluation, within ``[lam_min, lam_max]``.
 
-    Lambda holds at its start until the agent has learned the task, i.e. until the evaluation
-    episodes first succeed at least half the time: before that, a return below the target says
-    the task is not learned yet, not that lambda costs too much (letting lambda fall then settles
-    the route under the task reward alone, which a late rise does not undo; holding it until the
-    target itself is met never lowers a lambda whose route already costs more than the budget;
-    both measured on D4, see the library's notes).
+    Lambda holds at its start until the agent has learned the task: until ``hold_evals``
+    evaluations in a row succeed at least ``hold_success`` of the time. Before that, a return
+    below the target says the task is not learned yet, not that lambda costs too much: letting
+    lambda fall then settles the route under the task reward alone, which a late rise does not
+    undo, and early learning comes in bursts (a run at the goal in every episode at one
+    evaluation and in none at the next). Holding until the target itself is met would never
+    lower a lambda whose route already costs more than the budget. (All three measured on D1
+    and D4, see the library's notes; ``hold_evals=1, hold_success=0.5`` is the earlier rule.)
     Written by hand: TorchRL adapts SAC's temperature inside its loss, not a reward weight.
     """
 
     def __init__(self, lam: float, budget: float, reference: float, rate: float = 0.5,
-                 lam_min: float = 0.01, lam_max: float = 10.0) -> None:
+                 lam_min: float = 0.01, lam_max: float = 10.0, hold_evals: int = 3,
+                 hold_success: float = 0.9) -> None:
         if not 0 < budget < 1:
             raise ValueError(f"lam_budget={budget} is not allowed; allowed: a share of the reference return "
                              "in (0, 1), e.g. 0.03")
@@ -77,10 +80,15 @@ class DualLambda:
         if not (rate > 0 and 0 < lam_min <= lam_max):
             raise ValueError(f"rate={rate}, lam_min={lam_min}, lam_max={lam_max} are not allowed; allowed: "
                              "rate > 0 and 0 < lam_min <= lam_max")
+        if not (int(hold_evals) == hold_evals >= 1 and 0 < hold_success <= 1):
+            raise ValueError(f"lam_hold_evals={hold_evals}, lam_hold_success={hold_success} are not allowed; "
+                             "allowed: a whole number of evaluations >= 1 and a success rate in (0, 1]")
         self.budget, self.reference, self.rate = float(budget), float(reference), float(rate)
+        self.hold_evals, self.hold_success = int(hold_evals), float(hold_success)
         self.lam_min, self.lam_max = float(lam_min), float(lam_max)
         self.lam = min(max(float(lam), self.lam_min), self.lam_max)
         self.learned = False  # whether the task has been learned (the dual steps from then on)
+        self.streak = 0  # evaluations in a row at hold_success or better, while held
 
     @property
     def target(self) -> float:
@@ -91,17 +99,19 @@ class DualLambda:
         return self.lam
 
     def observe(self, task_return: float, success_rate: float = 1.0) -> dict[str, float]:
-        """One dual step from an evaluation's mean task return (none before its success rate
-        first reaches 0.5); what it saw."""
+        """One dual step from an evaluation's mean task return (none while lambda holds, see the
+        class); what it saw."""
         slack = task_return - self.target
-        self.learned = self.learned or success_rate >= 0.5
-        if self.learned:
+        self.streak = self.streak + 1 if success_rate >= self.hold_success else 0
+        self.learned = self.learned or self.streak >= self.hold_evals
+        if self.learned:  # from the evaluation that ends the hold on
             step = self.rate * max(-1.0, min(1.0, slack / (self.budget * abs(self.reference))))
             self.lam = min(max(self.lam * math.exp(step), self.lam_min), self.lam_max)
-        return {"lam_target_return": self.target, "lam_slack": slack}
+        return {"lam_target_return": self.target, "lam_slack": slack, "lam_held": float(not self.learned)}
 
     def state_dict(self) -> dict[str, float | bool]:
-        return {"lam": self.lam, "learned": self.learned}
+        return {"lam": self.lam, "learned": self.learned, "streak": self.streak}
 
     def load_state_dict(self, state: dict[str, float | bool]) -> None:
         self.lam, self.learned = float(state["lam"]), bool(state.get("learned", True))
+        self.streak = int(state.get("streak", 0))
