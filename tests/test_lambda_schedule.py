@@ -128,8 +128,9 @@ def test_lam_auto_holds_lambda_to_the_budget_of_a_sac_runs_return(tmp_path: Path
     curve = json.loads((tmp_path / "auto" / "learning_curve.json").read_text())
     assert all(row["lam_target_return"] == pytest.approx(9.5) for row in curve)
     assert all(row["lam_slack"] < -0.5 and row["success_rate"] < 0.5 for row in curve)  # not learned: it holds
-    assert [row["lam"] for row in curve] == [1.0, 1.0, 1.0]
-    assert found["lam_final"] == 1.0 and found["lam_reference_return"] == 10.0
+    assert [row["lam"] for row in curve] == [1.0, 1.0, 1.0] and all(row["lam_held"] == 1.0 for row in curve)
+    assert found["lam_final"] == 1.0 and found["lam_reference_return"] == 10.0 and found["lam_held_to_the_end"]
+    assert (found["lam_hold_evals"], found["lam_hold_success"]) == (3, 0.9)
 
 
 def test_the_grid_report_draws_lambda_over_training_only_for_runs_whose_lambda_moved(tmp_path: Path) -> None:
