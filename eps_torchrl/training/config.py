@@ -267,10 +267,9 @@ class PreferenceRecipeConfig(RecipeConfig):
     lam_warmup_shape: str = "linear"  # linear | cosine (a half cosine: slow start, slow end)
     # lam_schedule=auto: the share of compare.sac_run's evaluation return given up for her, in (0, 1)
     lam_budget: float = 0.0
-    # lam_schedule=auto: lambda holds at lam until lam_hold_evals evaluations in a row succeed at
-    # least lam_hold_success of the time (the task learned); the dual steps from then on
-    lam_hold_evals: int = 3
-    lam_hold_success: float = 0.9
+    # lam_schedule=auto: lambda holds at lam until the task is learned, then the dual steps:
+    lam_hold_evals: int = 3  # evaluations in a row that must succeed at least lam_hold_success (>= 1)
+    lam_hold_success: float = 0.9  # the success rate that counts toward lam_hold_evals, in (0, 1]
     # weight of r_A in r~ = task_weight * r_A + lam * u_norm: 1 for EPS, 0 for DRLHP (u alone)
     task_weight: float = 1.0
     human: HumanConfig = field(default_factory=HumanConfig)

@@ -62,7 +62,7 @@ class DualLambda:
     below the target says the task is not learned yet, not that lambda costs too much: letting
     lambda fall then settles the route under the task reward alone, which a late rise does not
     undo, and early learning comes in bursts (a run at the goal in every episode at one
-    evaluation and in none at the next). Holding until the target itself is met would never
+    evaluation and in none two evaluations later). Holding until the target itself is met would never
     lower a lambda whose route already costs more than the budget. (All three measured on D1
     and D4, see the library's notes; ``hold_evals=1, hold_success=0.5`` is the earlier rule.)
     Written by hand: TorchRL adapts SAC's temperature inside its loss, not a reward weight.
