@@ -20,7 +20,7 @@ from eps_torchrl.envs.layout import LayoutError
 from eps_torchrl.evaluation.rollouts import finished_return, run_folder
 from eps_torchrl.humans.synthetic import LabelerSettings
 from eps_torchrl.training.loggers import BACKENDS, WANDB_MODES
-from eps_torchrl.transforms.lambda_schedule import LambdaSchedule
+from eps_torchrl.transforms.lambda_schedule import LambdaSchedule, check_hold
 from eps_torchrl.transforms.reshaped_reward import BOUNDS, SPREADS, STEPS
 from eps_torchrl.utils.cpu import BF16_MODES
 
@@ -163,9 +163,10 @@ def _check_lam_budget(cfg: DictConfig) -> None:
             raise ConfigError(f"lam_budget={cfg.lam_budget} does nothing with lam_schedule={cfg.lam_schedule}; "
                               "allowed: lam_schedule=auto, or lam_budget=0")
         return
-    if not (int(cfg.lam_hold_evals) == cfg.lam_hold_evals >= 1 and 0 < cfg.lam_hold_success <= 1):
-        raise ConfigError(f"lam_hold_evals={cfg.lam_hold_evals}, lam_hold_success={cfg.lam_hold_success} are "
-                          "not allowed; allowed: a whole number of evaluations >= 1, a success rate in (0, 1]")
+    try:
+        check_hold(cfg.lam_hold_evals, cfg.lam_hold_success)
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
     if not 0 < cfg.lam_budget < 1:
         raise ConfigError(f"lam_budget={cfg.lam_budget} is not allowed with lam_schedule=auto; allowed: the "
                           "share of SAC's return given up for explicability, in (0, 1), e.g. lam_budget=0.03")

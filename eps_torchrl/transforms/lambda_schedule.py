@@ -45,6 +45,13 @@ class LambdaSchedule:
         return float(self.lam) * rise
 
 
+def check_hold(hold_evals: int, hold_success: float) -> None:
+    """Refuses a hold :class:`DualLambda` could never end, or ends at once, naming the values."""
+    if not (int(hold_evals) == hold_evals >= 1 and 0 < hold_success <= 1):
+        raise ValueError(f"lam_hold_evals={hold_evals}, lam_hold_success={hold_success} are not allowed; "
+                         "allowed: a whole number of evaluations >= 1 and a success rate in (0, 1]")
+
+
 class DualLambda:
     """Lambda as a dual variable held to a return budget (``lam_schedule=auto``).
 
@@ -80,9 +87,7 @@ class DualLambda:
         if not (rate > 0 and 0 < lam_min <= lam_max):
             raise ValueError(f"rate={rate}, lam_min={lam_min}, lam_max={lam_max} are not allowed; allowed: "
                              "rate > 0 and 0 < lam_min <= lam_max")
-        if not (int(hold_evals) == hold_evals >= 1 and 0 < hold_success <= 1):
-            raise ValueError(f"lam_hold_evals={hold_evals}, lam_hold_success={hold_success} are not allowed; "
-                             "allowed: a whole number of evaluations >= 1 and a success rate in (0, 1]")
+        check_hold(hold_evals, hold_success)
         self.budget, self.reference, self.rate = float(budget), float(reference), float(rate)
         self.hold_evals, self.hold_success = int(hold_evals), float(hold_success)
         self.lam_min, self.lam_max = float(lam_min), float(lam_max)
