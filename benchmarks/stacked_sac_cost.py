@@ -16,11 +16,16 @@ times each stacked update under CPU autocast to bfloat16 (fp32 weights and Adam;
 in bf16, which CPUs with AMX or AVX512-BF16 run several times faster). With ``--fused`` it
 also times each stacked update with PyTorch's fused Adam (what ``RunGroup`` trains with).
 
+With ``--matmuls`` it records every matrix product one stacked update runs (forward and
+backward, at their shapes, strides and dtypes, bf16 under autocast), replays them alone, and
+reports the update's time over theirs (``step_over_matmuls``), with the largest K's update
+split by operator into matmuls, Adam, other kernels and the Python between them.
+
 With ``--keep-freed-memory`` it first calls ``eps_torchrl.utils.keep_freed_memory()``, as every
 recipe does (without it glibc's page faults weigh on the larger K; ``heap_cost.py``).
 
     python benchmarks/stacked_sac_cost.py [--widths 64 256] [--runs 1 5 15] [--threads 1] [--bf16] [--fused]
-        [--keep-freed-memory]
+        [--keep-freed-memory] [--matmuls]
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ from pathlib import Path
 
 import torch
 from sac_update import BATCH, OBS, random_batches
+from torch.profiler import ProfilerActivity, profile
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
@@ -74,6 +81,75 @@ def bmm_gflops(dtype: torch.dtype, repeats: int = 100) -> float:
     return round(10 * 2 * 256 ** 3 * repeats / (time.perf_counter() - t0) / 1e9, 1)
 
 
+MATMULS = {torch.ops.aten.mm.default, torch.ops.aten.addmm.default, torch.ops.aten.bmm.default,
+           torch.ops.aten.baddbmm.default}
+
+
+class RecordMatmuls(TorchDispatchMode):
+    """Notes each matrix product below autograd and autocast (so backward's and bf16's too)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if func in MATMULS:
+            shape = [(tuple(a.shape), a.stride(), a.dtype) if isinstance(a, torch.Tensor) else a for a in args]
+            self.calls.append((func, shape, dict(kwargs or {})))
+        return func(*args, **(kwargs or {}))
+
+
+def replay_matmuls_ms(calls: list[tuple], repeats: int = 20) -> float:
+    """Milliseconds the recorded products take alone, on random operands of the same layout."""
+    def operand(desc):
+        if not isinstance(desc, tuple):
+            return desc
+        size, stride, dtype = desc
+        storage = 1 + sum((n - 1) * st for n, st in zip(size, stride, strict=True))
+        return torch.randn(storage).to(dtype).as_strided(size, stride)
+    ready = [(func, [operand(d) for d in shape], kwargs) for func, shape, kwargs in calls]
+    for func, args, kwargs in ready:  # warm-up
+        func(*args, **kwargs)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        for func, args, kwargs in ready:
+            func(*args, **kwargs)
+    return (time.perf_counter() - t0) / repeats * 1e3
+
+
+def record_matmuls(fn, batches: list) -> list[tuple]:
+    fn(batches[0])
+    with RecordMatmuls() as rec:
+        fn(batches[1])
+    return rec.calls
+
+
+def split_by_operator(fn, batches: list) -> dict[str, float]:
+    """Per-update milliseconds in matmuls, Adam and the other kernels (profiler self time), and
+    the wall left over: Python, autograd bookkeeping and dispatch between kernels."""
+    for b in batches[:3]:
+        fn(b)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        t0 = time.perf_counter()
+        for b in batches[3:]:
+            fn(b)
+        wall = time.perf_counter() - t0
+    n = len(batches) - 3
+    parts = {"matmuls": 0.0, "adam": 0.0, "other_kernels": 0.0}
+    matmul_names = {f"aten::{op.__name__.split('.')[0]}" for op in MATMULS}
+    for event in prof.key_averages():
+        ms = event.self_cpu_time_total / 1e3 / n
+        if event.key in matmul_names:
+            parts["matmuls"] += ms
+        elif "adam" in event.key.lower():
+            parts["adam"] += ms
+        elif event.key.startswith("aten::"):
+            parts["other_kernels"] += ms
+    parts["wall"] = wall / n * 1e3
+    parts["python_and_dispatch"] = parts["wall"] - sum(v for k, v in parts.items() if k != "wall")
+    return {k: round(v, 3) for k, v in parts.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--widths", type=int, nargs="+", default=[64, 256])
@@ -84,6 +160,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--bf16", action="store_true", help="also time the stacked updates in bf16 autocast")
     ap.add_argument("--fused", action="store_true", help="also time the stacked updates with fused Adam")
+    ap.add_argument("--matmuls", action="store_true",
+                    help="also time each stacked update's matrix products alone (step_over_matmuls)")
     ap.add_argument("--keep-freed-memory", action="store_true",
                     help="keep freed memory in the heap, as the recipes do")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/stacked_sac_cost.json"))
@@ -109,6 +187,16 @@ def main() -> None:
     for _ in range(args.rounds):  # alternate so machine noise hits every candidate alike
         for name, (fn, data, runs) in candidates.items():
             best[name] = min(best[name], ms_per_call(fn, data, args.warmup) / runs)
+    matmuls: dict[str, dict] = {}
+    if args.matmuls:
+        for name, (fn, data, runs) in candidates.items():
+            if name.startswith("stacked"):
+                ms = min(replay_matmuls_ms(record_matmuls(fn, data)) for _ in range(args.rounds)) / runs
+                matmuls[name] = {"ms_matmuls_per_run_update": round(ms, 3),
+                                 "step_over_matmuls": round(best[name] / ms, 2)}
+        largest = max((n for n in candidates if n.startswith("stacked")), key=lambda n: candidates[n][2])
+        fn, data, runs = candidates[largest]
+        matmuls["split_of_" + largest + "_ms_per_call"] = split_by_operator(fn, data[:20])
     reference = f"recipe_w{max(args.widths)}"
     result = {
         "cpu": cpu_record(), "threads": args.threads, "batch": BATCH, "bf16": args.bf16, "fused": args.fused,
@@ -119,6 +207,8 @@ def main() -> None:
         "ms_per_run_update": {k: round(v, 3) for k, v in best.items()},
         f"speedup_vs_{reference}": {k: round(best[reference] / v, 2) for k, v in best.items()},
     }
+    if matmuls:
+        result["matmuls_alone"] = matmuls
     print(json.dumps(result, indent=2))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -9,11 +9,13 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import check_env_specs
 
 import eps_torchrl  # noqa: F401  (registers the gymnasium ids)
 from eps_torchrl.envs import NavigationWorld, load_layout, make_navigation
-from eps_torchrl.envs.layout import WALL
+from eps_torchrl.envs.layout import GOAL, PIT, WALL
+from eps_torchrl.envs.motion import cell_index
 
 NORTH, EAST, SOUTH = 0.5, 0.0, -0.5  # heading action = heading / pi
 FULL = 1.0  # speed action for v_max
@@ -139,6 +141,48 @@ def test_collector_partial_resets_keep_each_env_continuous() -> None:
     assert torch.equal(nxt[~done], obs[~done])
     # After a done, the next step starts again at the start cell.
     assert ((obs[done] - torch.tensor([1.5, 1.5])).abs() <= 0.1 + 1e-6).all()
+
+
+@pytest.mark.parametrize("domain,batch,exploring", [("d1", 1, 0.0), ("d2", 7, 0.3), ("d4", 256, 1.0)])
+def test_the_fused_step_and_reset_gives_generic_data(domain: str, batch: int, exploring: float) -> None:
+    """Batch 1 resets every env at once; larger batches reset some (TorchRL zero-pads the
+    keys a reset does not write there, such as a policy's extra outputs; the fused path must too)."""
+    fused, generic = (make_navigation(domain, batch_size=batch, seed=4, exploring_starts=exploring)
+                      for _ in range(2))
+    td_f, td_g = fused.reset(), generic.reset()
+    actions = torch.Generator().manual_seed(0)
+    resets = 0
+    for step in range(300):
+        action = 2 * torch.rand(batch, 2, generator=actions) - 1
+        for td in (td_f, td_g):
+            td["action"], td["loc"] = action.clone(), 3 * action
+            td["policy", "memory"] = action.sum(-1, keepdim=True)  # a nested key, as collectors add
+        out_f, td_f = fused.step_and_maybe_reset(td_f)
+        out_g, td_g = EnvBase._step_and_maybe_reset(generic, td_g)
+        for got, want in ((out_f, out_g), (td_f, td_g)):
+            assert set(got.keys(True, True)) == set(want.keys(True, True)), step
+            assert (got == want).all(), step
+        resets += int(out_g["next", "done"].any())
+    assert resets > 5 and torch.equal(fused.rng_state(), generic.rng_state())
+
+
+def test_the_flat_cell_lookups_match_indexing_the_grid_with_an_off_grid_check() -> None:
+    world = make_navigation("d1").world
+    size = world.layout.size
+    pos = torch.rand(5000, 2, generator=torch.Generator().manual_seed(0)) * (size + 4) - 2
+    cx, cy = cell_index(pos, size)
+    off = ((pos < 0) | (pos >= size)).any(-1)
+    assert off.any() and (~off).any()
+    assert torch.equal(world.cell_kind(pos), torch.where(off, WALL, world.cells[cx, cy]))
+    mean, std = world.motion(pos.clamp(0, size - 1e-3), torch.zeros(5000, 2))
+    inside = pos.clamp(0, size - 1e-3)
+    cx, cy = cell_index(inside, size)
+    assert torch.equal(std[:, 0], world.motion.noise[cx, cy])
+    # A strided start would round the progress reward's norms differently from a contiguous one.
+    assert world.reset_positions(64, torch.Generator().manual_seed(0), exploring_starts=1.0).is_contiguous()
+    kinds = torch.tensor([WALL, GOAL, PIT, 0])
+    lay = world.layout
+    assert world.kind_bonus[kinds].tolist() == pytest.approx([0.0, lay.goal_reward, lay.pit_reward, 0.0])
 
 
 def test_bad_env_arguments() -> None:

@@ -29,6 +29,27 @@ def cell_index(pos: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor
     return cell[..., 0], cell[..., 1]
 
 
+def flat_cell_index(pos: torch.Tensor, size: int) -> torch.Tensor:
+    """Index ``x * size + y`` of the cell under each position ``[..., 2]``, clamped like
+    :func:`cell_index`, for :func:`take_cells`."""
+    cell = pos.floor().long().clamp(0, size - 1)
+    return cell[..., 0] * size + cell[..., 1]
+
+
+def take_cells(table: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``table.reshape(-1)[index]`` for an index of any shape, as one ``index_select``.
+
+    Same values as ``table[cx, cy]``; about a third of the cost of two-tensor advanced
+    indexing at batch 4096 on a CPU, and the env's inner loop makes several look-ups a step.
+    """
+    return table.reshape(-1).index_select(0, index.reshape(-1)).reshape(index.shape)
+
+
+def cell_lookup(table: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
+    """``table[x, y]`` (``[size, size]``) of the cell under each position ``[..., 2]``."""
+    return take_cells(table, flat_cell_index(pos, table.shape[0]))
+
+
 def blocked_probability(mean: torch.Tensor, std: torch.Tensor, walls: torch.Tensor) -> torch.Tensor:
     """Mass of the proposal ``N(mean, diag(std^2))`` ``[..., 2]`` on wall cells or off the grid.
 
@@ -95,9 +116,9 @@ class TerrainMotion(MotionModel):
         self.register_buffer("noise", noise)
 
     def forward(self, pos: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        cx, cy = cell_index(pos, self.layout.size)
-        factor = self.speed_factor[cx, cy]
+        cell = flat_cell_index(pos, self.layout.size)
         speed, heading = decode_action(action, self.layout.v_max)
-        step = (factor * speed).unsqueeze(-1) * torch.stack((heading.cos(), heading.sin()), -1)
-        std = self.noise[cx, cy].unsqueeze(-1).expand_as(pos)
+        step = (take_cells(self.speed_factor, cell) * speed).unsqueeze(-1) * torch.stack(
+            (heading.cos(), heading.sin()), -1)
+        std = take_cells(self.noise, cell).unsqueeze(-1).expand_as(pos)
         return pos + step, std

@@ -121,6 +121,42 @@ class NavigationEnv(EnvBase):
             batch_size=self.batch_size, device=self.device,
         )
 
+    def _step_and_maybe_reset(
+        self, tensordict: TensorDictBase
+    ) -> tuple[TensorDictBase, TensorDictBase]:
+        """One step, the next root and the reset of the envs that finished, in one pass.
+
+        Gives the same data as TorchRL's generic ``EnvBase._step_and_maybe_reset`` (step,
+        ``step_mdp``, then a masked reset merged key by key), which the tests pin. Written by
+        hand because that generic path costs more than the dynamics themselves at large
+        batch (``benchmarks/env_throughput.py``); hooks or a tensordict on another device take
+        the generic path.
+        """
+        if self._post_step_mdp_hooks is not None or tensordict.device != self.device:
+            return super()._step_and_maybe_reset(tensordict)
+        nxt = self._step(tensordict)
+        tensordict.set("next", nxt)
+        root = tensordict.exclude("next").clone(recurse=False)  # new nodes, same tensors
+        own = nxt.exclude("reward")
+        done = own["done"].squeeze(-1)
+        if not done.any():
+            return tensordict, root.update(own)
+        col = done.unsqueeze(-1)
+        if not done.all():
+            # TorchRL pads the keys a reset does not write (the action, policy outputs) with
+            # zeros in the envs it resets, and leaves them alone when every env resets.
+            owned = set(own.keys())
+            for key in root.keys(True, True):
+                if key not in owned:
+                    value = root[key]
+                    root.set(key, value.masked_fill(done.view(-1, *[1] * (value.dim() - 1)), 0))
+        start = self.world.reset_positions(self.batch_size[0], self._rng, self.exploring_starts)
+        own.set(OBS, torch.where(col, start, own[OBS]))
+        own.set(STEP_COUNT, own[STEP_COUNT].masked_fill(col, 0))
+        for key in (SUCCESS, PIT, "done", "terminated", "truncated"):
+            own.set(key, own[key] & ~col)
+        return tensordict, root.update(own)
+
     def _set_seed(self, seed: int | None) -> None:
         self._rng.manual_seed(int(seed) if seed is not None else torch.seed())
 

@@ -12,7 +12,7 @@ import torch
 from torch import nn
 
 from eps_torchrl.envs.layout import FLOOR, GOAL, PIT, WALL, Layout
-from eps_torchrl.envs.motion import MotionModel, TerrainMotion, cell_index
+from eps_torchrl.envs.motion import MotionModel, TerrainMotion, cell_lookup, take_cells
 
 
 @dataclass
@@ -45,13 +45,20 @@ class NavigationWorld(nn.Module):
         self.register_buffer("start", torch.tensor(layout.start_position(), dtype=torch.float32))
         floor = (self.cells == FLOOR).nonzero().to(torch.float32)  # [n_free, 2] cell corners
         self.register_buffer("floor_cells", floor)
+        # Columns-first copy: gathering whole columns costs a tenth of gathering [n, 2] rows.
+        self.register_buffer("floor_cells_by_column", floor.T.contiguous(), persistent=False)
+        # The reward a step ending in each cell kind adds (goal or pit), looked up by kind.
+        bonus = torch.zeros(max(FLOOR, WALL, PIT, GOAL) + 1)
+        bonus[GOAL], bonus[PIT] = layout.goal_reward, layout.pit_reward
+        self.register_buffer("kind_bonus", bonus, persistent=False)
 
     def cell_kind(self, pos: torch.Tensor) -> torch.Tensor:
-        """FLOOR/WALL/PIT/GOAL under each position; anything off the grid counts as wall."""
-        cx, cy = cell_index(pos, self.layout.size)
-        kind = self.cells[cx, cy]
-        off = ((pos < 0) | (pos >= self.layout.size)).any(-1)
-        return torch.where(off, torch.full_like(kind, WALL), kind)
+        """FLOOR/WALL/PIT/GOAL under each position; anything off the grid counts as wall.
+
+        Off-grid positions clamp onto the border cells, which every layout makes walls (the
+        layout refuses a goal or pit there), so no separate off-grid test is needed.
+        """
+        return cell_lookup(self.cells, pos)
 
     def goal_distance(self, pos: torch.Tensor) -> torch.Tensor:
         """Euclidean distance from each position to the goal region's centre.
@@ -79,7 +86,8 @@ class NavigationWorld(nn.Module):
         floor = self.floor_cells
         pick = torch.randint(len(floor), (n,), generator=generator, device=device)
         inside = 0.05 + 0.9 * torch.rand((n, 2), generator=generator, device=device)
-        anywhere = floor[pick] + inside
+        # contiguous: a strided position would change how later norms round
+        anywhere = self.floor_cells_by_column.index_select(1, pick).T.contiguous() + inside
         explore = torch.rand((n, 1), generator=generator, device=device) < exploring_starts
         return torch.where(explore, anywhere, pos)
 
@@ -97,5 +105,5 @@ class NavigationWorld(nn.Module):
         lay = self.layout
         reward = lay.progress_scale * (self.goal_distance(pos) - self.goal_distance(next_pos))
         reward = reward + lay.living_reward
-        reward = reward + lay.goal_reward * at_goal + lay.pit_reward * in_pit
+        reward = reward + take_cells(self.kind_bonus, kind)
         return Transition(next_pos=next_pos, reward=reward, at_goal=at_goal, in_pit=in_pit)
