@@ -124,9 +124,10 @@ def record_matmuls(fn, batches: list) -> list[tuple]:
     return rec.calls
 
 
-def split_by_operator(fn, batches: list) -> dict[str, float]:
-    """Per-update milliseconds in matmuls, Adam and the other kernels (profiler self time), and
-    the wall left over: Python, autograd bookkeeping and dispatch between kernels."""
+def split_by_operator(fn, batches: list) -> dict[str, object]:
+    """Per-update milliseconds in matmuls, Adam and the other kernels (profiler self time), the
+    wall left over (Python, autograd bookkeeping and dispatch between kernels), and the other
+    kernels that cost most."""
     for b in batches[:3]:
         fn(b)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
@@ -136,6 +137,7 @@ def split_by_operator(fn, batches: list) -> dict[str, float]:
         wall = time.perf_counter() - t0
     n = len(batches) - 3
     parts = {"matmuls": 0.0, "adam": 0.0, "other_kernels": 0.0}
+    others: dict[str, float] = {}
     matmul_names = {f"aten::{op.__name__.split('.')[0]}" for op in MATMULS}
     for event in prof.key_averages():
         ms = event.self_cpu_time_total / 1e3 / n
@@ -145,9 +147,12 @@ def split_by_operator(fn, batches: list) -> dict[str, float]:
             parts["adam"] += ms
         elif event.key.startswith("aten::"):
             parts["other_kernels"] += ms
+            others[event.key] = ms
     parts["wall"] = wall / n * 1e3
     parts["python_and_dispatch"] = parts["wall"] - sum(v for k, v in parts.items() if k != "wall")
-    return {k: round(v, 3) for k, v in parts.items()}
+    top = dict(sorted(others.items(), key=lambda kv: -kv[1])[:6])
+    return {**{k: round(v, 3) for k, v in parts.items()},
+            "costliest_other_kernels": {k: round(v, 3) for k, v in top.items()}}
 
 
 def main() -> None:
@@ -183,20 +188,29 @@ def main() -> None:
                     name = f"stacked_w{width}_k{runs}" + "_bf16" * bf16 + "_fused" * fused
                     candidates[name] = (stacked_updater(runs, width, spec, bf16, fused), batches, runs)
     load_before = os.getloadavg()[0]  # other work on the machine, recorded beside the timings
+    products = {name: record_matmuls(fn, data) for name, (fn, data, _) in candidates.items()
+                if args.matmuls and name.startswith("stacked")}
     best = {k: float("inf") for k in candidates}
+    alone = {k: float("inf") for k in products}
+    ratios: dict[str, list[float]] = {k: [] for k in products}
     for _ in range(args.rounds):  # alternate so machine noise hits every candidate alike
         for name, (fn, data, runs) in candidates.items():
-            best[name] = min(best[name], ms_per_call(fn, data, args.warmup) / runs)
+            step = ms_per_call(fn, data, args.warmup) / runs
+            best[name] = min(best[name], step)
+            if name in products:  # the products alone right after the step, so both see one machine
+                ms = replay_matmuls_ms(products[name]) / runs
+                alone[name] = min(alone[name], ms)
+                ratios[name].append(step / ms)
     matmuls: dict[str, dict] = {}
     if args.matmuls:
-        for name, (fn, data, runs) in candidates.items():
-            if name.startswith("stacked"):
-                ms = min(replay_matmuls_ms(record_matmuls(fn, data)) for _ in range(args.rounds)) / runs
-                matmuls[name] = {"ms_matmuls_per_run_update": round(ms, 3),
-                                 "step_over_matmuls": round(best[name] / ms, 2)}
-        largest = max((n for n in candidates if n.startswith("stacked")), key=lambda n: candidates[n][2])
-        fn, data, runs = candidates[largest]
-        matmuls["split_of_" + largest + "_ms_per_call"] = split_by_operator(fn, data[:20])
+        for name in products:
+            matmuls[name] = {"ms_matmuls_per_run_update": round(alone[name], 3),
+                             "step_over_matmuls": round(best[name] / alone[name], 2),
+                             "step_over_matmuls_per_round": [round(r, 2) for r in ratios[name]]}
+        k_max = max(runs for name, (_, _, runs) in candidates.items() if name.startswith("stacked"))
+        for name, (fn, data, runs) in candidates.items():  # the largest K, fp32 and bf16
+            if runs == k_max and (args.fused == name.endswith("_fused")):
+                matmuls["split_of_" + name + "_ms_per_call"] = split_by_operator(fn, data[:20])
     reference = f"recipe_w{max(args.widths)}"
     result = {
         "cpu": cpu_record(), "threads": args.threads, "batch": BATCH, "bf16": args.bf16, "fused": args.fused,

@@ -28,7 +28,6 @@ from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, sa
 from eps_torchrl.training.loop import Run, sample_batches, update_metrics
 from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.run_folder import remove_stale_temporaries
-from eps_torchrl.training.sac_update import METRIC_NAMES
 from eps_torchrl.training.stacked_sac import FusedSACUpdater, StackedSACUpdater
 from eps_torchrl.utils.atomic import atomic_write
 from eps_torchrl.utils.cpu import warn_if_bf16_is_slow
@@ -130,14 +129,14 @@ class RunGroup:
         n = due.pop()
         if n <= 0:
             return [{} for _ in self.members]
-        total = torch.zeros(len(self.members), len(METRIC_NAMES))
+        total: torch.Tensor | float = 0.0  # becomes a [K, metrics] tensor on the update's device
         if self.presample:
             drawn = [sample_batches(t.buffer, n) for t in self.members]
             for i in range(n):
-                total += self.stacked([d[i] for d in drawn])
+                total = total + self.stacked([d[i] for d in drawn])
         else:
             for _ in range(n):
-                total += self.stacked([t.buffer.sample() for t in self.members])
+                total = total + self.stacked([t.buffer.sample() for t in self.members])
         for t in self.members:
             t.updates += n
         return [update_metrics(row) for row in total / n]

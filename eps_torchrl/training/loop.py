@@ -189,13 +189,13 @@ class Run:
         """``n`` SAC updates on batches sampled from the buffer; the mean of their metrics."""
         if n <= 0:
             return {}
-        total = torch.zeros(len(METRIC_NAMES))
+        total: torch.Tensor | float = 0.0  # becomes a tensor on the updater's device
         if getattr(self.updater, "presample", False):  # the stacked step: one buffer call
             for batch in sample_batches(self.buffer, n):
-                total += self.updater(batch)
+                total = total + self.updater(batch)
         else:
             for _ in range(n):
-                total += self.updater(self.buffer.sample())
+                total = total + self.updater(self.buffer.sample())
         if hasattr(self.updater, "sync"):  # the acting policy follows the update
             self.updater.sync()
         self.updates += n

@@ -175,7 +175,8 @@ class StackedSACUpdater:
         if len(batches) != self.members:
             raise StackedSACError(f"got {len(batches)} batches for {self.members} members")
         self.optimizer.zero_grad(set_to_none=True)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+        device_type = self.params["log_alpha"].device.type
+        with torch.autocast(device_type, dtype=torch.bfloat16, enabled=self.bf16):
             total, metrics = self.losses(stack_batches(batches))
         total.backward()
         self.optimizer.step()
