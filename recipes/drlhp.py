@@ -87,12 +87,12 @@ def build(cfg: DictConfig) -> BuiltRun:
     fit_bf16 = resolve_bf16(p.bf16)
     warn_if_bf16_is_slow(fit_bf16)
     _, reward = domain.make_learners("bradley_terry", p.members)
-    model = BradleyTerryModel(reward)
+    model = BradleyTerryModel(reward.to(cfg.device))
 
     # The replay buffer, its sampled reward lam * r^_norm (task_weight=0: no r_A).
     shaping = make_reshaped_reward(model.surrogate(p.pessimism), cfg.lam, task_weight=cfg.task_weight,
                                    bound=resolved_bound(cfg, domain), bound_steps=p.bound_steps,
-                                   normalizer=p.normalizer, normalizer_steps=p.normalizer_steps)
+                                   normalizer=p.normalizer, normalizer_steps=p.normalizer_steps).to(cfg.device)
     buffer = make_replay_buffer(cfg.sac.buffer_size, cfg.sac.batch_size, cfg.device, transform=shaping)
 
     # The preference learner: segments, the ensemble's disagreement, who answers, the fitter.

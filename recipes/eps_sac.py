@@ -92,6 +92,7 @@ def build(cfg: DictConfig) -> BuiltRun:
         surrogate = as_surrogate(partial(her.oracle_surrogate, samples=ORACLE_DRAWS))
     else:
         dynamics, reward = domain.make_learners(p.model, p.members)
+        reward, dynamics = reward.to(cfg.device), dynamics.to(cfg.device) if dynamics is not None else None
         model = make_preference_model(p.model, reward, dynamics, **(
             {"dynamics_steps": p.dynamics_steps, "bf16": fit_bf16} if p.model == "expectation" else {}))
         surrogate = model.surrogate(p.pessimism)
@@ -99,7 +100,7 @@ def build(cfg: DictConfig) -> BuiltRun:
     # The replay buffer, its sampled reward reshaped: r~ = task_weight * r_A + lam * u_norm.
     shaping = make_reshaped_reward(surrogate, cfg.lam, task_weight=cfg.task_weight,
                                    bound=resolved_bound(cfg, domain), bound_steps=p.bound_steps,
-                                   normalizer=p.normalizer, normalizer_steps=p.normalizer_steps)
+                                   normalizer=p.normalizer, normalizer_steps=p.normalizer_steps).to(cfg.device)
     buffer = make_replay_buffer(cfg.sac.buffer_size, cfg.sac.batch_size, cfg.device, transform=shaping)
 
     # The preference learner's stages: segments from the buffer, a selector, who answers, a fitter.

@@ -132,7 +132,7 @@ class NavigationEnv(EnvBase):
         batch (``benchmarks/env_throughput.py``); hooks or a tensordict on another device take
         the generic path.
         """
-        if self._post_step_mdp_hooks is not None or tensordict.device != self.device:
+        if getattr(self, "_post_step_mdp_hooks", None) is not None or tensordict.device != self.device:
             return super()._step_and_maybe_reset(tensordict)
         nxt = self._step(tensordict)
         tensordict.set("next", nxt)

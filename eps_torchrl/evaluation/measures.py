@@ -43,7 +43,7 @@ def win_rate(human: SyntheticHuman, episodes: TensorDictBase, reference: TensorD
     horizon = min(episodes.shape[1], reference.shape[1])
     a, b = episodes[:n, :horizon], reference[:n, :horizon]
     steps = torch.minimum(a[MASK].sum(1), b[MASK].sum(1))  # [n]
-    keep = (torch.arange(horizon).unsqueeze(0) < steps.unsqueeze(1)).float()  # [n, horizon]
+    keep = (torch.arange(horizon, device=steps.device).unsqueeze(0) < steps.unsqueeze(1)).float()  # [n, T]
     scores = [(human.step_scores(ep) * keep).sum(1) for ep in (a, b)]
     return torch.sigmoid(human.settings.beta * (scores[0] - scores[1])).mean().item()
 
@@ -63,8 +63,9 @@ def pit_clearance(paths: list[torch.Tensor], pit: Region) -> float:
     in cells: how far a method keeps from the pit (appendix D3: EPS keeps further than SAC)."""
     if not paths:
         raise ValueError("pit_clearance needs at least one path")
-    lo = torch.tensor([pit.x0, pit.y0], dtype=torch.float64)
-    hi = torch.tensor([pit.x1 + 1, pit.y1 + 1], dtype=torch.float64)  # cells are [x, x + 1)
+    device = paths[0].device
+    lo = torch.tensor([pit.x0, pit.y0], dtype=torch.float64, device=device)
+    hi = torch.tensor([pit.x1 + 1, pit.y1 + 1], dtype=torch.float64, device=device)  # cells are [x, x + 1)
     closest = [((lo - p.double()).clamp_min(0) + (p.double() - hi).clamp_min(0)).norm(dim=-1).min()
                for p in paths]
     return torch.stack(closest).mean().item()

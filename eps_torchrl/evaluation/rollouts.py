@@ -29,11 +29,13 @@ def run_episodes(
 
     The policy acts by its mode when ``deterministic`` (``tanh(loc)`` for TanhNormal);
     ``policy=None`` takes uniform random actions.
-    Steps after an env's first episode ends are kept in the tensordict but masked out.
+    Steps after an env's first episode ends are kept in the tensordict but masked out. The
+    episodes come back on the CPU, where her measures, the figures and the saved files use them,
+    whatever device the env and policy ran on.
     """
     kind = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     with set_exploration_type(kind):
-        td = env.rollout(max_steps, policy, break_when_any_done=False, auto_cast_to_device=True)
+        td = env.rollout(max_steps, policy, break_when_any_done=False, auto_cast_to_device=True).cpu()
     td.set(MASK, first_episode_mask(td["next", "done"]))
     return td
 
@@ -73,7 +75,7 @@ def load_trajectories(path: str | Path) -> TensorDictBase:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no saved episodes at {str(path)!r}")
-    return torch.load(path, weights_only=False)
+    return torch.load(path, map_location="cpu", weights_only=False)
 
 
 def run_folder(run: str | Path) -> Path:

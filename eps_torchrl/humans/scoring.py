@@ -74,11 +74,15 @@ class ScoringLabeler(ABC):
             raise KeyError(f"segments lack key(s) {missing}; needed: {list(self.segment_keys)}")
 
     def segment_scores(self, segments: TensorDictBase) -> torch.Tensor:
-        """``S_H`` of segments ``[..., k]`` -> ``[...]`` (with her myopic weights)."""
-        per_step = self.step_scores(segments)
+        """``S_H`` of segments ``[..., k]`` -> ``[...]`` (with her myopic weights), on the CPU.
+
+        She scores on the CPU, where her belief and her answers' generator live, whatever
+        device the segments come from: her answers are then the same on every device.
+        """
+        per_step = self.step_scores(segments.cpu())
         k = per_step.shape[-1]
         gamma = self.settings.myopic_discount
-        weights = gamma ** torch.arange(k - 1, -1, -1, dtype=per_step.dtype)
+        weights = gamma ** torch.arange(k - 1, -1, -1, dtype=per_step.dtype, device=per_step.device)
         return (per_step * weights).sum(-1)
 
     def preference_probability(self, pairs: TensorDictBase) -> torch.Tensor:
@@ -103,13 +107,13 @@ class ScoringLabeler(ABC):
         if s.deterministic:
             first = scores[:, 0] > scores[:, 1]
         else:
-            first = torch.rand(n, generator=self._rng) < p_first
-        mistakes = torch.rand(n, generator=self._rng) < s.mistake_rate
+            first = torch.rand(n, generator=self._rng, device=self._rng.device) < p_first
+        mistakes = torch.rand(n, generator=self._rng, device=self._rng.device) < s.mistake_rate
         first = first ^ mistakes
         label = first.float()
         tie = (scores[:, 0] - scores[:, 1]).abs() < s.equal_margin
         label = torch.where(tie, torch.full_like(label, 0.5), label)
-        skipped = torch.zeros(n, dtype=torch.bool)
+        skipped = torch.zeros(n, dtype=torch.bool, device=scores.device)
         if s.skip_threshold is not None:
             skipped = scores.max(1).values < s.skip_threshold
         label = torch.where(skipped, torch.full_like(label, float("nan")), label)

@@ -68,8 +68,10 @@ class SyntheticHuman(ScoringLabeler):
         ``E[R_H] - KL(N_A || N_H)`` in closed form; the walls' share is exact for the atom and
         a Monte-Carlo mean over ``samples`` proposals for the rest, as is ``E[R_H]`` (walls,
         pit and goal included). The learned ``u^_H`` estimates the same quantity when ``T^_A``
-        is censored by the same walls.
+        is censored by the same walls. Computed on the CPU, where her models live; the result
+        goes back to ``pos``'s device.
         """
+        device, pos, action = pos.device, pos.cpu(), action.cpu()
         mean_a, std_a = self.world.motion(pos, action)
         mean_h, std_h = self.belief(pos, action)
         g = torch.Generator(device=pos.device).manual_seed(seed)
@@ -84,7 +86,7 @@ class SyntheticHuman(ScoringLabeler):
         p_stay = blocked_probability(mean_a, std_a, self.world.motion.walls)
         her_stay = blocked_probability(mean_h, std_h, self.world.motion.walls)
         atom_share = p_stay * (her_stay.log() - p_stay.log())
-        return reward - gaussian_kl(mean_a, std_a, mean_h, std_h) - gaussian_share + atom_share
+        return (reward - gaussian_kl(mean_a, std_a, mean_h, std_h) - gaussian_share + atom_share).to(device)
 
 
 # ---------------------------------------------------------------------- factories

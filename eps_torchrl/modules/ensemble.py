@@ -64,7 +64,7 @@ class EnsembleMLP(nn.Module):
         x = x.unsqueeze(0).expand(self.members, *x.shape)
         for layer in self.layers[:-1]:
             x = torch.relu(layer(x))
-        if torch.is_autocast_enabled("cpu"):
-            with torch.autocast("cpu", enabled=False):
+        if torch.is_autocast_enabled(x.device.type):
+            with torch.autocast(x.device.type, enabled=False):
                 return self.layers[-1](x.float()).movedim(0, -2)
         return self.layers[-1](x).movedim(0, -2)

@@ -61,10 +61,11 @@ class PreferenceDataset:
         # Keys kept beside PAIR_KEYS, e.g. the driving raters' speeds and features.
         self.extra_keys = tuple(k for k in (_key(key_name(k)) for k in extra_keys) if k not in PAIR_KEYS)
         self.pairs: TensorDict | None = None
-        self.labels = torch.empty(0)
-        self.skipped = torch.empty(0, dtype=torch.bool)
-        self.annotator_ids = torch.empty(0, dtype=torch.int64)
-        self.times = torch.empty(0, dtype=torch.float64)
+        # A CPU store (it is saved as .npz): answers from pairs on any device are kept here.
+        self.labels = torch.empty(0, device="cpu")
+        self.skipped = torch.empty(0, dtype=torch.bool, device="cpu")
+        self.annotator_ids = torch.empty(0, dtype=torch.int64, device="cpu")
+        self.times = torch.empty(0, dtype=torch.float64, device="cpu")
         self.annotators: list[str] = []
 
     def __len__(self) -> int:
@@ -87,11 +88,11 @@ class PreferenceDataset:
         if self.segment_length is not None and k != self.segment_length:
             raise PreferenceDataError(
                 f"segments of length {k} cannot join a dataset of length {self.segment_length}")
-        labels = torch.as_tensor(labels, dtype=torch.float32).reshape(-1)
+        labels = torch.as_tensor(labels, dtype=torch.float32, device="cpu").reshape(-1)
         if labels.numel() != n:
             raise PreferenceDataError(f"{labels.numel()} labels for {n} pairs")
         skipped = (torch.isnan(labels) if skipped is None
-                   else torch.as_tensor(skipped, dtype=torch.bool).reshape(-1))
+                   else torch.as_tensor(skipped, dtype=torch.bool, device="cpu").reshape(-1))
         answered = labels[~skipped]
         bad = answered[(answered < 0) | (answered > 1) | torch.isnan(answered)]
         if bad.numel():
@@ -107,10 +108,10 @@ class PreferenceDataset:
         self.labels = torch.cat([self.labels, torch.where(skipped, torch.nan, labels)])
         self.skipped = torch.cat([self.skipped, skipped])
         self.annotator_ids = torch.cat([self.annotator_ids, torch.full(
-            (n,), self.annotators.index(annotator), dtype=torch.int64)])
+            (n,), self.annotators.index(annotator), dtype=torch.int64, device="cpu")])
         if when is None:
             when = time.time()
-        times = torch.as_tensor(when, dtype=torch.float64).reshape(-1)
+        times = torch.as_tensor(when, dtype=torch.float64, device="cpu").reshape(-1)
         if times.numel() not in (1, n):
             raise PreferenceDataError(f"{times.numel()} answer times for {n} pairs; give 1 or {n}")
         self.times = torch.cat([self.times, times.expand(n).clone()])

@@ -23,12 +23,13 @@ def fit_dynamics(model: GaussianDynamics, transitions: TensorDictBase, steps: in
     ``bf16``: the forward in CPU bfloat16 autocast (the hidden layers' matmuls in bf16, the
     output layer, the loss, the weights and Adam in fp32; faster only on CPUs with bf16 instructions)."""
     data = transitions.reshape(-1)
+    device = next(model.parameters()).device
     opt = optimizer or torch.optim.Adam(model.parameters(), lr=lr)
     g = torch.Generator().manual_seed(seed)
     losses = []
     for _ in range(steps):
         idx = torch.randint(data.shape[0], (min(batch_size, data.shape[0]),), generator=g)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
             loss = model.nll(data[idx])
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -73,13 +74,15 @@ def fit_reward(reward: SurrogateReward, logits_fn: Callable[[TensorDictBase], to
 
     ``bf16``: the forward in CPU bfloat16 autocast, as in :func:`fit_dynamics`."""
     opt = torch.optim.AdamW(reward.parameters(), lr=lr, weight_decay=weight_decay)
-    g = torch.Generator().manual_seed(seed)
+    g = torch.Generator().manual_seed(seed)  # on the CPU: the same minibatch order on every device
+    device = next(reward.parameters()).device
+    pairs, labels = pairs.to(device), labels.to(device)
     n, losses = labels.shape[0], []
     for _ in range(epochs):
         order = torch.randperm(n, generator=g)
         for start in range(0, n, batch_size):
             idx = order[start:start + batch_size]
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
                 loss = preference_loss(logits_fn(pairs[idx]), labels[idx], label_noise)
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -211,6 +211,7 @@ class PreferenceLearner:
             return {}  # no usable answer yet (people labelling asynchronously)
         pairs, labels = self.dataset.trainable()
         pairs = self.model.prepare(pairs)
+        labels = labels.to(pairs.device)
         losses = self.fitter(self.model, pairs, labels, seed=frames)
         with torch.no_grad():
             self.last_accuracy = preference_accuracy(self.model.logits(pairs), labels)
@@ -224,7 +225,7 @@ class PreferenceLearner:
         if self.model is None or not self.model.fitted:
             return {"preference_accuracy": None, "preference_accuracy_her_scores": None}
         held_out = self.sampler.sample_buffer(pairs)
-        answers = labeler.label(held_out)
+        answers = labeler.label(held_out).to(held_out.device)  # she answers on the CPU
         keep = ~answers["skipped"]
         with torch.no_grad():
             accuracy = preference_accuracy(self.model.logits(held_out[keep]), answers["label"][keep])

@@ -71,8 +71,9 @@ class _RewardModel:
         return {}
 
     def prepare(self, pairs: TensorDictBase) -> TensorDictBase:
-        """The pairs with whatever the logits read that a fit holds fixed, computed once."""
-        return pairs
+        """The pairs on the reward's device, with whatever the logits read that a fit holds
+        fixed, computed once (the answers are stored on the CPU)."""
+        return pairs.to(next(self.reward.parameters()).device)
 
     def logits(self, pairs: TensorDictBase) -> torch.Tensor:
         """Per-member logits ``[N, E]``; raises :class:`PreferenceModelError` before any fit."""
@@ -134,7 +135,7 @@ class ExpectationModel(_RewardModel):
         return {"prefs/dynamics_nll": losses[-1]}
 
     def prepare(self, pairs: TensorDictBase) -> TensorDictBase:
-        return with_log_t_hat(self.dynamics, pairs)
+        return with_log_t_hat(self.dynamics, super().prepare(pairs))
 
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "dynamics": self.dynamics.state_dict(),
