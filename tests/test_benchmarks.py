@@ -130,3 +130,23 @@ def test_route_values_splits_a_runs_own_reward_into_task_return_and_human_term(t
                    check=True, capture_output=True, cwd=REPO)
     used = json.loads(out.read_text())["scores"][1]["fit"]["answers"]
     assert used == len(PreferenceDataset.load(run / "preferences.npz").trainable()[1]) < 10000
+
+
+def _gpu_check(tmp_path: Path, **settings: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "DEVICE": "cpu", "OUT": str(tmp_path), **settings}
+    return subprocess.run(["bash", str(BENCHMARKS / "gpu_check.sh")], env=env, cwd=REPO,
+                          capture_output=True, text=True)
+
+
+def test_the_gpu_check_refuses_an_unknown_stage(tmp_path: Path) -> None:
+    done = _gpu_check(tmp_path, STAGES="warp")
+    assert done.returncode == 2 and "unknown stage warp; allowed: tests lone group grid" in done.stderr
+
+
+@pytest.mark.slow  # a lone EPS run and a 15-run group, briefly, on the CPU: about 2 minutes
+def test_the_gpu_check_runs_dry_on_the_cpu(tmp_path: Path) -> None:
+    done = _gpu_check(tmp_path, STAGES="lone group", CHECK_FRAMES="2200")
+    assert done.returncode == 0, done.stderr
+    stages = json.loads((tmp_path / "gpu_check.json").read_text())["stages"]
+    assert stages["lone"]["cpu"]["exit_code"] == 0 and stages["lone"]["cpu"]["runs"] == 1
+    assert stages["group"]["cpu"]["exit_code"] == 0 and stages["group"]["cpu"]["runs"] == 15

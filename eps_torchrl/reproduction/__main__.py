@@ -90,6 +90,9 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
                     help="the stacked groups' update and the u^_H fits (preferences.bf16) in bf16 "
                          "autocast: auto (the bare flag) where the CPU has bf16 instructions (fp32 "
                          "elsewhere, where bf16 is slower), on, off")
+    ap.add_argument("--device", default="cpu",
+                    help="every run's torch device (default cpu); cuda puts each run, or each stacked "
+                         "group, on the GPU")
     ap.add_argument("--logger", choices=("csv", "wandb", "none"), default="csv",
                     help="each run's logger (default csv); wandb: every run is a W&B run in the group "
                          "<grid folder>-<domain>, and the report logs the grid's summary run")
@@ -106,6 +109,8 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
         ap.error("--stack-domains stacks the seed groups of every domain; it needs --stack-seeds")
     root = args.out / "runs"
     extra = [f"frames={args.frames}"] if args.frames else []
+    if args.device != "cpu":
+        extra.append(f"device={args.device}")
     if args.logger == "wandb" and args.wandb_mode != "offline":
         extra.append(f"logger.mode={args.wandb_mode}")
     # --bf16 reaches the u^_H fits too (preferences.bf16), in every run that fits one
@@ -115,8 +120,8 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
     grid = {"methods": args.methods, "domains": args.domains, "lams": args.lams, "seeds": args.seeds,
             "frames": args.frames, "eps_overrides": args.eps_overrides, "stack": args.stack,
             "stack_seeds": args.stack_seeds, "stack_sweep_seeds": args.stack_sweep_seeds,
-            "stack_domains": args.stack_domains, "bf16": args.bf16, "logger": args.logger,
-            "wandb_mode": args.wandb_mode, "runs": len(runs)}
+            "stack_domains": args.stack_domains, "bf16": args.bf16, "device": args.device,
+            "logger": args.logger, "wandb_mode": args.wandb_mode, "runs": len(runs)}
     if args.report is not None:
         report_progress(runs, root, args.out / "grid_clock.json", args.report, grid)
         return
