@@ -229,6 +229,8 @@ def test_a_tiny_grid_runs_reports_and_resumes_only_what_is_missing(tmp_path: Pat
     # The finished grid from the command: nothing left to train; its own table, no "Partial".
     subprocess.run([*grid, "--local"], capture_output=True, text=True, check=True)
     assert not (tmp_path / "table.md").read_text().startswith("**Partial")
+    subprocess.run([*grid, "--report", str(tmp_path / "progress")], capture_output=True, text=True, check=True)
+    assert (tmp_path / "progress" / "table.md").read_text().startswith("**All 6 runs of the grid had finished")
     finished = json.loads((tmp_path / "results.json").read_text())["summary"]["grid"]
     assert finished["finished_before"] == 6 and finished["calls"] == 1
     assert finished["wall_seconds_all_calls"] >= 0

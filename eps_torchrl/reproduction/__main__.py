@@ -186,8 +186,11 @@ def report_progress(runs: list[Run], root: Path, clock_file: Path, dest: Path, g
     so_far = GridClock(clock_file).total_seconds if clock_file.is_file() else None
     print(f"{len(finished)} of {len(runs)} runs finished", flush=True)
     clock = "" if so_far is None else f", after {so_far:,.0f} s of the grid's clock"
-    heading = (f"**Partial: {len(finished)} of {len(runs)} runs of the grid had finished{clock}** "
-               f"(`eps-reproduce --report`; the claims and trends below are over those runs only).\n\n")
+    if len(finished) < len(runs):
+        heading = (f"**Partial: {len(finished)} of {len(runs)} runs of the grid had finished{clock}** "
+                   f"(`eps-reproduce --report`; the claims and trends below are over those runs only).\n\n")
+    else:
+        heading = f"**All {len(runs)} runs of the grid had finished{clock}** (`eps-reproduce --report`).\n\n"
     write_report(finished, results, root, dest, grid | {"finished": len(finished),
                                                       "wall_seconds_all_calls_so_far": so_far}, heading)
 
