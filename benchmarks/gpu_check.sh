@@ -10,7 +10,8 @@
 #       STAGES="lone group grid" OUT=runs/gpu_check_dry bash benchmarks/gpu_check.sh   # a dry run on a CPU
 #
 # Settings (environment): DEVICE (cuda), STAGES ("tests lone group grid"), CHECK_FRAMES (6000),
-# GRID_ARGS (extra eps-reproduce arguments, e.g. "--frames 12000"), OUT (runs/gpu_check).
+# GRID_ARGS (extra eps-reproduce arguments, e.g. "--frames 12000"), OUT (runs/gpu_check),
+# PYTHON (python: the environment the library is installed in).
 # Each stage's log is $OUT/<stage>_<device>.log; a stage that fails is recorded, and the rest still run.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -19,6 +20,10 @@ STAGES=${STAGES:-tests lone group grid}
 CHECK_FRAMES=${CHECK_FRAMES:-6000}
 GRID_ARGS=${GRID_ARGS:-}
 OUT=${OUT:-runs/gpu_check}
+PYTHON=${PYTHON:-python}
+for stage in $STAGES; do  # refuse a typo before any stage spends its time
+  case $stage in tests|lone|group|grid) ;; *) echo "unknown stage $stage; allowed: tests lone group grid" >&2; exit 2 ;; esac
+done
 mkdir -p "$OUT"
 TIMES="$OUT/times.tsv"
 : > "$TIMES"
@@ -43,28 +48,28 @@ done; done
 
 for stage in $STAGES; do
   case $stage in
-    tests) timed tests "$DEVICE" python -m pytest -q ;;
+    tests) timed tests "$DEVICE" "$PYTHON" -m pytest -q ;;
     lone)
       for d in "${devices[@]}"; do
         rm -rf "$OUT/lone_$d"
-        timed lone "$d" python recipes/eps_sac.py domain=d1 lam=1 seed=0 device="$d" frames="$CHECK_FRAMES" \
+        timed lone "$d" "$PYTHON" recipes/eps_sac.py domain=d1 lam=1 seed=0 device="$d" frames="$CHECK_FRAMES" \
           eval.every="$CHECK_FRAMES" logger=csv run_dir="$OUT/lone_$d"
       done ;;
     group)
       for d in "${devices[@]}"; do
         rm -rf "$OUT/group_$d"
-        timed group "$d" python recipes/stacked.py eps_sac "${members[@]//DEVICE/$d}" -- domain=d1 \
+        timed group "$d" "$PYTHON" recipes/stacked.py eps_sac "${members[@]//DEVICE/$d}" -- domain=d1 \
           device="$d" frames="$CHECK_FRAMES" eval.every="$CHECK_FRAMES" logger=csv
       done ;;
     grid)
+      rm -rf "$OUT/grid_$DEVICE"  # a fresh grid: a rerun would skip the finished runs and time less
       # shellcheck disable=SC2086  # GRID_ARGS is a list of arguments
-      timed grid "$DEVICE" python -m eps_torchrl.reproduction --stack --stack-seeds --stack-sweep-seeds \
+      timed grid "$DEVICE" "$PYTHON" -m eps_torchrl.reproduction --stack --stack-seeds --stack-sweep-seeds \
         --stack-domains --local --device "$DEVICE" --out "$OUT/grid_$DEVICE" $GRID_ARGS ;;
-    *) echo "unknown stage $stage; allowed: tests lone group grid" >&2; exit 2 ;;
   esac
 done
 
-python - "$OUT" "$DEVICE" "$CHECK_FRAMES" <<'EOF'
+"$PYTHON" - "$OUT" "$DEVICE" "$CHECK_FRAMES" <<'EOF'
 """Gathers the stages' walls, exit codes and results into gpu_check.json."""
 import json
 import sys
@@ -87,7 +92,8 @@ for line in (out / "times.tsv").read_text().splitlines():
         evals = [json.loads(p.read_text()) for p in sorted((out / f"{stage}_{on}").rglob("eval.json"))]
         entry["runs"] = len(evals)
         for key in ("return_mean", "success_rate"):  # over the runs (one when lone)
-            entry[key] = round(sum(e[key] for e in evals) / len(evals), 3) if evals else None
+            values = [e[key] for e in evals if isinstance(e.get(key), (int, float))]
+            entry[key] = round(sum(values) / len(values), 3) if values else None
     if stage == "grid":
         entry["finished_runs"] = len(list((out / f"grid_{on}" / "runs").glob("*/eval.json")))
     result["stages"].setdefault(stage, {})[on] = entry

@@ -98,3 +98,15 @@ def test_saved_episodes_load_onto_the_cpu(tmp_path: Path, parts) -> None:
     torch.save(episodes, tmp_path / "eval_trajectories.pt")
     again = load_trajectories(tmp_path / "eval_trajectories.pt")
     assert again.device.type == "cpu" and (again == episodes).all()
+
+
+def test_a_resumed_buffer_goes_back_onto_its_storages_device() -> None:
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage
+
+    from eps_torchrl.training.loop import storage_on_its_device
+
+    storage = LazyTensorStorage(8, device="meta")  # a GPU's storage, as far as this test goes
+    storage._storage = TensorDict({"x": torch.zeros(8, 2)}, batch_size=[8])  # as a CPU checkpoint loads it
+    storage_on_its_device(storage)
+    assert storage._storage.device.type == "meta"

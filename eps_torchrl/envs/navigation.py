@@ -129,14 +129,15 @@ class NavigationEnv(EnvBase):
         Gives the same data as TorchRL's generic ``EnvBase._step_and_maybe_reset`` (step,
         ``step_mdp``, then a masked reset merged key by key), which the tests pin. Written by
         hand because that generic path costs more than the dynamics themselves at large
-        batch (``benchmarks/env_throughput.py``); hooks or a tensordict on another device take
-        the generic path.
+        batch (``benchmarks/env_throughput.py``); hooks, a tensordict on another device or one
+        that already holds ``"next"`` take the generic path.
         """
-        if getattr(self, "_post_step_mdp_hooks", None) is not None or tensordict.device != self.device:
+        hooks = getattr(self, "_post_step_mdp_hooks", None) is not None
+        if hooks or tensordict.device != self.device or "next" in tensordict.keys():
             return super()._step_and_maybe_reset(tensordict)
         nxt = self._step(tensordict)
         tensordict.set("next", nxt)
-        root = tensordict.exclude("next").clone(recurse=False)  # new nodes, same tensors
+        root = tensordict.exclude("next", "_reset", "reward").clone(recurse=False)  # new nodes, same tensors
         own = nxt.exclude("reward")
         done = own["done"].squeeze(-1)
         if not done.any():

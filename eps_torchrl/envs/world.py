@@ -39,6 +39,10 @@ class NavigationWorld(nn.Module):
         self.layout = layout
         self.motion = motion if motion is not None else TerrainMotion(layout)
         self.register_buffer("cells", layout.cell_grid())
+        border = torch.cat([self.cells[0], self.cells[-1], self.cells[:, 0], self.cells[:, -1]])
+        if (border != WALL).any():  # cell_kind relies on it: off-grid positions clamp onto the border
+            raise ValueError(f"layout {layout.name!r} has a goal or pit on its border; allowed: walls all "
+                             "around (cells 1..size-2 hold the floor, goal and pit)")
         goal = layout.goal
         centre = [(goal.x0 + goal.x1 + 1) / 2.0, (goal.y0 + goal.y1 + 1) / 2.0]
         self.register_buffer("goal_centre", torch.tensor(centre, dtype=torch.float32))

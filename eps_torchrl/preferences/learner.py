@@ -67,7 +67,8 @@ class SegmentSampler:
             raise ValueError(f"recent_frames={recent_frames} is not allowed; allowed: >= 0")
         self.segment_length = segment_length
         self.segments = segment_buffer(buffer, segment_length)
-        self.recent = (recent_segment_buffer(recent_frames, segment_length, ndim=buffer.storage.ndim)
+        self.recent = (recent_segment_buffer(recent_frames, segment_length, ndim=buffer.storage.ndim,
+                                             device=buffer.storage.device or "cpu")
                        if recent_frames else None)
 
     def extend(self, batch: TensorDictBase) -> None:

@@ -27,13 +27,15 @@ def segment_buffer(buffer: ReplayBuffer, segment_length: int) -> TensorDictRepla
     return TensorDictReplayBuffer(storage=buffer.storage, sampler=sampler)
 
 
-def recent_segment_buffer(frames: int, segment_length: int, ndim: int = 2) -> TensorDictReplayBuffer:
+def recent_segment_buffer(frames: int, segment_length: int, ndim: int = 2,
+                          device: torch.device | str = "cpu") -> TensorDictReplayBuffer:
     """A small buffer of the last ``frames`` collected frames that samples segments like
-    :func:`segment_buffer`: queries about what the agent does now, where it exploits ``u^_H``."""
+    :func:`segment_buffer`: queries about what the agent does now, where it exploits ``u^_H``.
+    ``device``: where it stores them (the run's buffer's, so the selector's models see them there)."""
     if frames < 1:
         raise ValueError(f"frames={frames} must be >= 1")
     sampler = SliceSampler(slice_len=segment_length, traj_key=TRAJ_KEY, strict_length=True)
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(frames, ndim=ndim), sampler=sampler)
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(frames, ndim=ndim, device=device), sampler=sampler)
 
 
 def sample_pairs(segments: TensorDictReplayBuffer, n_pairs: int) -> TensorDictBase:

@@ -45,7 +45,8 @@ def restore_collector_state(collector: Collector, state: dict[str, Any]) -> None
     """Puts ``collector`` back where :func:`collector_state` found it."""
     _check(collector)
     collector.load_state_dict(state["collector"], strict=False)  # env buffers are layout constants
-    collector._carrier = state["carrier"].clone()
+    # the checkpoint loaded onto the CPU; the carrier goes back where the collector keeps it
+    collector._carrier = state["carrier"].to(collector.env.device).clone()
     collector._traj_pool.load_state_dict(state["traj_pool"])
     collector.env.set_rng_state(state["env_rng"])
 

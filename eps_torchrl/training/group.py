@@ -25,7 +25,7 @@ import torch
 from tqdm.auto import tqdm
 
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from eps_torchrl.training.loop import Run, sample_batches, update_metrics
+from eps_torchrl.training.loop import Run, restore_rng_states, sample_batches, update_metrics
 from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.run_folder import remove_stale_temporaries
 from eps_torchrl.training.stacked_sac import FusedSACUpdater, StackedSACUpdater
@@ -162,8 +162,8 @@ class RunGroup:
                                   f"this group has {[str(t.run_dir) for t in self.members]}")
         for run, member in zip(self.runs, state["members"], strict=True):
             run.run.resume(member, must_match=run.must_match)
-        # every member saved the same process-wide generator; set it once more after all loads
-        torch.set_rng_state(state["members"][-1]["torch_rng"])
+        # every member saved the same process-wide generators; set them once more after all loads
+        restore_rng_states(state["members"][-1])
 
     # ------------------------------------------------------------------ outputs
     def finish(self) -> list[dict[str, Any]]:

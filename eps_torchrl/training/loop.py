@@ -261,6 +261,7 @@ class Run:
             "buffer": self.buffer.state_dict(),
             **collector_state(self.collector),
             "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else None,
             "preferences": self.preferences.state_dict() if self.preferences is not None else None,
             "logger_id": wandb_run_id(self.log.logger),
         }
@@ -272,8 +273,9 @@ class Run:
         self._next_eval, self._next_ckpt = state["next_eval"], state["next_ckpt"]
         self.updater.load_state_dict(state["updater"])
         self.buffer.load_state_dict(state["buffer"])
+        storage_on_its_device(self.buffer.storage)
         restore_collector_state(self.collector, state)
-        torch.set_rng_state(state["torch_rng"])
+        restore_rng_states(state)
         if self.preferences is not None:
             self.preferences.load_state_dict(state["preferences"])
 
@@ -317,6 +319,24 @@ def sample_batches(buffer: ReplayBuffer, n: int) -> tuple[TensorDictBase, ...]:
     with warnings.catch_warnings():  # asking for n batch sizes at once is the point here
         warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
         return buffer.sample(n * buffer.batch_size).split(buffer.batch_size)
+
+
+def storage_on_its_device(storage: Any) -> None:
+    """Moves a replay buffer's loaded data onto the storage's device.
+
+    Checkpoints load onto the CPU, and TorchRL's storage keeps the loaded tensors where they
+    are, so a run resumed with ``device=cuda`` would sample CPU batches without this.
+    """
+    data, device = getattr(storage, "_storage", None), getattr(storage, "device", None)
+    if data is not None and device is not None and data.device != torch.device(device):
+        storage._storage = data.to(device)
+
+
+def restore_rng_states(state: dict[str, Any]) -> None:
+    """Torch's CPU generator, and the CUDA ones where the checkpoint has them and CUDA is here."""
+    torch.set_rng_state(state["torch_rng"])
+    if state.get("cuda_rng") is not None and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda_rng"])
 
 
 def update_metrics(mean: torch.Tensor) -> dict[str, float]:
