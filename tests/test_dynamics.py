@@ -227,3 +227,16 @@ def test_blocked_probability_is_the_worlds_chance_of_staying_put() -> None:
     assert torch.allclose(p, stayed, atol=0.01), (p, stayed)
     log_p = world.motion.log_prob(pos, action, pos)  # a stuck outcome: the atom
     assert torch.allclose(log_p, p.log())
+
+
+def test_a_layout_with_its_goal_on_the_border_is_refused_by_the_world() -> None:
+    """The loader refuses it; a Layout built directly skips the loader, and the world's off-grid
+    rule (positions clamp onto the border, which must be wall) would read the goal there."""
+    import dataclasses
+
+    from eps_torchrl.envs.layout import Region
+
+    layout = load_layout("d1")
+    on_border = dataclasses.replace(layout, goal=Region(0, 0, 3, 3))
+    with pytest.raises(ValueError, match="has a goal or pit on its border; allowed: walls all around"):
+        NavigationWorld(on_border)
