@@ -104,9 +104,11 @@ def test_a_resumed_buffer_goes_back_onto_its_storages_device() -> None:
     from tensordict import TensorDict
     from torchrl.data import LazyTensorStorage
 
-    from eps_torchrl.training.loop import storage_on_its_device
+    from eps_torchrl.training.collector_state import storage_on_its_device
 
-    storage = LazyTensorStorage(8, device="meta")  # a GPU's storage, as far as this test goes
-    storage._storage = TensorDict({"x": torch.zeros(8, 2)}, batch_size=[8])  # as a CPU checkpoint loads it
-    storage_on_its_device(storage)
-    assert storage._storage.device.type == "meta"
+    saved = LazyTensorStorage(8)
+    saved.set(range(8), TensorDict({"x": torch.arange(16.0).reshape(8, 2)}, batch_size=[8]))
+    resumed = LazyTensorStorage(8, device="meta")  # a GPU's storage, as far as this test goes
+    resumed.load_state_dict(saved.state_dict())  # what a resume does with a checkpoint on the CPU
+    storage_on_its_device(resumed)
+    assert resumed.get(range(8))["x"].device.type == "meta"

@@ -35,7 +35,7 @@ from tqdm.auto import tqdm
 
 from eps_torchrl.evaluation.rollouts import episode_metrics, run_episodes
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from eps_torchrl.training.collector_state import collector_state, restore_collector_state
+from eps_torchrl.training.collector_state import collector_state, restore_collector_state, storage_on_its_device
 from eps_torchrl.training.loggers import wandb_run_id
 from eps_torchrl.training.sac_update import METRIC_NAMES, SACUpdater
 from eps_torchrl.training.stacked_sac import FusedSACUpdater
@@ -319,17 +319,6 @@ def sample_batches(buffer: ReplayBuffer, n: int) -> tuple[TensorDictBase, ...]:
     with warnings.catch_warnings():  # asking for n batch sizes at once is the point here
         warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")
         return buffer.sample(n * buffer.batch_size).split(buffer.batch_size)
-
-
-def storage_on_its_device(storage: Any) -> None:
-    """Moves a replay buffer's loaded data onto the storage's device.
-
-    Checkpoints load onto the CPU, and TorchRL's storage keeps the loaded tensors where they
-    are, so a run resumed with ``device=cuda`` would sample CPU batches without this.
-    """
-    data, device = getattr(storage, "_storage", None), getattr(storage, "device", None)
-    if data is not None and device is not None and data.device != torch.device(device):
-        storage._storage = data.to(device)
 
 
 def restore_rng_states(state: dict[str, Any]) -> None:
