@@ -58,7 +58,6 @@ def restore_collector_state(collector: Collector, state: dict[str, Any]) -> None
     collector.env.set_rng_state(state["env_rng"])
 
 
-
 def storage_on_its_device(storage: Any) -> None:
     """Moves a replay storage's loaded data onto the storage's own device (no-op where it is).
 
