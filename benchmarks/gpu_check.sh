@@ -41,10 +41,6 @@ timed() {  # timed <stage> <device> <command...>: runs it, logs it, notes its wa
 
 devices=("$DEVICE")
 [ "$DEVICE" != "cpu" ] && devices+=("cpu")  # the CPU numbers beside the GPU's
-members=()
-for lam in 0 0.5 1 2 3; do for seed in 0 1 2; do
-  members+=(--member "lam=$lam seed=$seed run_dir=$OUT/group_DEVICE/lam${lam}_seed${seed}")
-done; done
 
 for stage in $STAGES; do
   case $stage in
@@ -58,7 +54,11 @@ for stage in $STAGES; do
     group)
       for d in "${devices[@]}"; do
         rm -rf "$OUT/group_$d"
-        timed group "$d" "$PYTHON" recipes/stacked.py eps_sac "${members[@]//DEVICE/$d}" -- domain=d1 \
+        members=()  # D1, lambda 0-3 x seeds 0-2
+        for lam in 0 0.5 1 2 3; do for seed in 0 1 2; do
+          members+=(--member "lam=$lam seed=$seed run_dir=$OUT/group_$d/lam${lam}_seed${seed}")
+        done; done
+        timed group "$d" "$PYTHON" recipes/stacked.py eps_sac "${members[@]}" -- domain=d1 \
           device="$d" frames="$CHECK_FRAMES" eval.every="$CHECK_FRAMES" logger=csv
       done ;;
     grid)

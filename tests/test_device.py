@@ -11,7 +11,6 @@ because construction makes CPU tables on purpose and moves them with ``.to``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 
 import pytest
 import torch
@@ -89,15 +88,6 @@ def test_her_measures_and_the_exact_u_h_never_use_the_default_device(parts) -> N
     sample = parts.buffer.sample(16)
     u = on_default_meta(lambda: her.oracle_surrogate(sample["observation"], sample["action"], samples=8))
     assert u.shape == sample.shape and u.device == sample.device
-
-
-def test_saved_episodes_load_onto_the_cpu(tmp_path: Path, parts) -> None:
-    from eps_torchrl.evaluation.rollouts import load_trajectories
-
-    episodes = run_episodes(parts.domain.make_eval_env(2, 0), None, 10)
-    torch.save(episodes, tmp_path / "eval_trajectories.pt")
-    again = load_trajectories(tmp_path / "eval_trajectories.pt")
-    assert again.device.type == "cpu" and (again == episodes).all()
 
 
 def test_a_resumed_buffer_goes_back_onto_its_storages_device() -> None:

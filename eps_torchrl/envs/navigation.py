@@ -139,10 +139,10 @@ class NavigationEnv(EnvBase):
         tensordict.set("next", nxt)
         root = tensordict.exclude("next", "_reset", "reward").clone(recurse=False)  # new nodes, same tensors
         own = nxt.exclude("reward")
-        done = own["done"].squeeze(-1)
+        col = own["done"]  # [n, 1]
+        done = col.squeeze(-1)
         if not done.any():
             return tensordict, root.update(own)
-        col = done.unsqueeze(-1)
         if not done.all():
             # TorchRL pads the keys a reset does not write (the action, policy outputs) with
             # zeros in the envs it resets, and leaves them alone when every env resets.

@@ -87,8 +87,7 @@ class NavigationWorld(nn.Module):
         jitter = torch.rand((n, 2), generator=generator, device=device)
         pos = self.start + (2.0 * jitter - 1.0) * self.layout.start_noise
         # Draw the alternatives even when p == 0 so the generator's stream does not depend on p.
-        floor = self.floor_cells
-        pick = torch.randint(len(floor), (n,), generator=generator, device=device)
+        pick = torch.randint(len(self.floor_cells), (n,), generator=generator, device=device)
         inside = 0.05 + 0.9 * torch.rand((n, 2), generator=generator, device=device)
         # contiguous: a strided position would change how later norms round
         anywhere = self.floor_cells_by_column.index_select(1, pick).T.contiguous() + inside
