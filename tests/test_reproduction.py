@@ -31,6 +31,7 @@ from eps_torchrl.reproduction import (
     with_pit_clearance,
     with_reference_explicability,
 )
+from eps_torchrl.reproduction.time_split import SPLIT, time_markdown, time_split
 from eps_torchrl.training.checkpoint import load_checkpoint
 
 
@@ -351,6 +352,38 @@ def test_a_tiny_grid_trains_a_domains_sweeps_of_every_seed_as_one_group(tmp_path
     assert {(r["seed"], r["lam"]) for r in eps.values()} == {(s, lam) for s in (0, 1) for lam in (0.0, 1.0)}
     assert all("win_rate_vs_sac" in r for r in eps.values())  # each against its own seed's SAC
     assert (tmp_path / "eps_d1_seed0+1_stack4.log").is_file()
+    split = time_split(results, None, cores=1)  # each group's own clock, from its eval.json
+    assert split["groups"] == 2 and split["by_method"]["eps"]["sac_step"] > 0
+    assert 1 < split["walls_over_sac_step"] < 100 and "grid_over_floor" not in split
+
+
+def _member(method: str, checkpoint: str, wall: float, sac_step: float, **more: float) -> dict:
+    phases = dict.fromkeys(SPLIT, 0.0) | {"sac_step": sac_step, **more}
+    return {"method": method, "updates": 10, "wall_seconds": wall, "stacked_group": {
+        "members": 2, "checkpoint": checkpoint, "wall_seconds": wall, "phase_seconds": phases}}
+
+
+def test_the_time_split_is_the_grid_clock_over_its_in_run_sac_floor() -> None:
+    """Groups count once however many members report them; the clock over the floor is the
+    schedule's ratio times the walls' over the SAC step; runs trained alone are counted, not split."""
+    results = {"sac_a": _member("sac", "s.pt", 100.0, 80.0, collect=15.0),
+               "sac_b": _member("sac", "s.pt", 100.0, 80.0, collect=15.0),
+               "eps_a": _member("eps", "e.pt", 200.0, 120.0, preferences=60.0),
+               "eps_b": _member("eps", "e.pt", 200.0, 120.0, preferences=60.0),
+               "alone": {"method": "drlhp", "updates": 10, "wall_seconds": 50.0},
+               "shaping": {"method": "policy_shaping", "updates": 0, "wall_seconds": 1.0}}
+    split = time_split(results, grid_seconds=200.0, cores=2)
+    assert split["groups"] == 2 and split["runs_in_groups"] == 4 and split["runs_without_split"] == ["alone"]
+    assert split["sac_step_core_seconds"] == 200.0 and split["floor_seconds_on_these_cores"] == 100.0
+    assert split["wall_core_seconds"] == 350.0 and split["walls_over_sac_step"] == 1.75
+    assert split["grid_over_floor"] == 2.0
+    assert split["schedule_over_walls"] == pytest.approx(200 / 175, abs=1e-3)
+    assert split["by_method"]["eps"]["preferences"] == 60.0 and split["by_method"]["sac"]["collect"] == 15.0
+    table = time_markdown(split)
+    assert "**2.00×**" in table and "| eps | 200 |" in table and "1 runs trained alone" in table
+    assert time_split({"alone": results["alone"]}, 10.0, 2) is None
+    with pytest.raises(ValueError, match="cores=0 is not allowed"):
+        time_split(results, 200.0, cores=0)
 
 
 def test_a_tiny_grid_trains_the_sac_seeds_of_two_domains_as_one_group(tmp_path: Path) -> None:

@@ -17,8 +17,9 @@ from tensordict import TensorDict
 
 from eps_torchrl.envs import make_navigation
 from eps_torchrl.training import SACUpdater, make_sac_loss
-from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint
+from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from eps_torchrl.training.group import GroupError, RunGroup
+from eps_torchrl.training.phase_clock import PHASES
 from eps_torchrl.training.stacked_sac import FusedSACUpdater, StackedSACError, StackedSACUpdater
 from eps_torchrl.utils import cpu as cpu_module
 from eps_torchrl.utils.cpu import native_bf16
@@ -216,6 +217,33 @@ def test_a_stopped_group_resumes_as_if_uninterrupted(tmp_path: Path) -> None:
     # the members really differ (their own lam, seed and reward)
     a, b = actor_weights(tmp_path / "whole" / "a"), actor_weights(tmp_path / "whole" / "b")
     assert not all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_group_records_where_its_time_went_and_keeps_it_across_a_resume(tmp_path: Path) -> None:
+    """eval.json's ``stacked_group.phase_seconds`` splits the group's wall by phase (the SAC
+    step, the floor the grid is measured against, among them); a resumed group adds to the
+    checkpointed sums, and one resumed from a checkpoint without them says from which frame
+    its split counts."""
+    half = group_of_two(tmp_path, 300)
+    half.train()
+    saved = load_checkpoint(tmp_path / "group.pt")["phase_seconds"]
+    assert set(saved) == set(PHASES) and saved["sac_step"] > 0 and saved["preferences"] > 0
+    resumed = group_of_two(tmp_path, 600)
+    resumed.train()
+    result = resumed.finish()[0]["stacked_group"]
+    split, wall = result["phase_seconds"], result["wall_seconds"]
+    assert set(split) == {*PHASES, "other"} and result["phase_clock_from_frames"] == 0
+    assert all(split[p] >= round(saved[p], 2) for p in PHASES) and split["sac_step"] > saved["sac_step"]
+    assert sum(split.values()) == pytest.approx(wall, abs=0.5)  # the last checkpoint falls after the wall
+    state = load_checkpoint(tmp_path / "group.pt")
+    del state["phase_seconds"]  # as a group checkpoint written before groups kept a clock
+    save_checkpoint(state, tmp_path / "group.pt")
+    old = group_of_two(tmp_path, 900)
+    old.train()
+    assert old.finish()[0]["stacked_group"]["phase_clock_from_frames"] == 600
+    with pytest.raises(ValueError, match="phase='fits' is not allowed"):
+        with old.clock("fits"):
+            pass
 
 
 def test_a_group_resumes_when_its_folders_are_named_another_way(tmp_path: Path, monkeypatch) -> None:

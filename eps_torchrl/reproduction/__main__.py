@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -52,6 +53,7 @@ from eps_torchrl.reproduction import (
     with_pit_clearance,
     with_reference_explicability,
 )
+from eps_torchrl.reproduction.time_split import time_markdown, time_split
 from eps_torchrl.reproduction.wandb_summary import log_grid_summary
 from eps_torchrl.utils.atomic import atomic_write
 from eps_torchrl.utils.cpu import BF16_MODES, cpu_record
@@ -121,7 +123,8 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
             "frames": args.frames, "eps_overrides": args.eps_overrides, "stack": args.stack,
             "stack_seeds": args.stack_seeds, "stack_sweep_seeds": args.stack_sweep_seeds,
             "stack_domains": args.stack_domains, "bf16": args.bf16, "device": args.device,
-            "logger": args.logger, "wandb_mode": args.wandb_mode, "runs": len(runs)}
+            "logger": args.logger, "wandb_mode": args.wandb_mode, "runs": len(runs),
+            "cores": 1 if args.local else (args.num_cpus or os.cpu_count() or 1)}  # tasks run at once
     if args.report is not None:
         report_progress(runs, root, args.out / "grid_clock.json", args.report, grid)
         return
@@ -161,9 +164,13 @@ def write_report(runs: list[Run], results: dict[str, dict[str, Any]], root: Path
     results = with_curve_return(runs, results, {r.name: root / r.name for r in runs})
     summary = summarise(runs, results)
     summary["grid"] = grid
+    # the clock against the floor only once every run is in: a partial clock holds groups in flight
+    finished = grid.get("finished", grid.get("runs")) == grid.get("runs")
+    summary["time"] = time_split(results, grid.get("wall_seconds_all_calls") or (
+        grid.get("wall_seconds_all_calls_so_far") if finished else None), grid.get("cores", 1))
     text = json.dumps({"summary": summary, "runs": results}, indent=1)
     atomic_write(dest / "results.json", lambda f: f.write(text.encode()))
-    table = heading + markdown(summary)
+    table = heading + markdown(summary) + ("\n" + time_markdown(summary["time"]) if summary["time"] else "")
     atomic_write(dest / "table.md", lambda f: f.write(table.encode()))
     written = figures(runs, root, dest)
     print((dest / "table.md").read_text())

@@ -26,6 +26,7 @@ from tqdm.auto import tqdm
 
 from eps_torchrl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from eps_torchrl.training.loop import Run, restore_rng_states, sample_batches, update_metrics
+from eps_torchrl.training.phase_clock import PhaseClock
 from eps_torchrl.training.run import BuiltRun
 from eps_torchrl.training.run_folder import remove_stale_temporaries
 from eps_torchrl.training.stacked_sac import FusedSACUpdater, StackedSACUpdater
@@ -36,11 +37,15 @@ SCHEDULE = ("frames", "frames_per_batch", "init_random_frames", "updates_per_fra
             "checkpoint_every")
 
 
-def absorb_and_learn(run: Run, batch) -> dict[str, float]:
-    """A member's steps before the update, as its recipe takes them: store, then its preference learner."""
-    metrics = run.absorb(batch)
+def absorb_and_learn(run: Run, batch, clock: PhaseClock | None = None) -> dict[str, float]:
+    """A member's steps before the update, as its recipe takes them: store, then its preference
+    learner (each timed into ``clock``'s "store" and "preferences" when one is given)."""
+    clock = clock or PhaseClock()
+    with clock("store"):
+        metrics = run.absorb(batch)
     if run.preferences is not None:
-        metrics.update(run.preferences.step(batch, run.frames))
+        with clock("preferences"):
+            metrics.update(run.preferences.step(batch, run.frames))
     return metrics
 
 
@@ -64,6 +69,10 @@ class RunGroup:
         fused_adam: the stacked step's Adam as PyTorch's fused kernel (cheaper, last-bit
             rounding differs). With ``presample=False`` and ``fused_adam=False`` a group of one
             is its run alone bit for bit.
+
+    ``clock`` sums the group's wall time by phase (:mod:`eps_torchrl.training.phase_clock`);
+    eval.json's ``stacked_group.phase_seconds`` records it, so the time above the SAC step is
+    known from the run itself.
     """
 
     def __init__(self, runs: Sequence[BuiltRun], checkpoint: str | Path, bf16: bool = False,
@@ -88,6 +97,8 @@ class RunGroup:
                     raise GroupError(f"{t.run_dir} has {key}={other[key]!r} but {self.members[0].run_dir} "
                                      f"has {key}={first[key]!r}; stacked runs share one schedule")
         self.stacked: StackedSACUpdater | None = None
+        self.clock = PhaseClock()
+        self.clock_from_frames = 0  # > 0: resumed from a checkpoint written before groups kept a clock
 
     # ------------------------------------------------------------------ training
     def train(self) -> None:
@@ -103,18 +114,23 @@ class RunGroup:
                    desc=f"frames ({len(self.members)} runs)", mininterval=2.0)
         start = time.perf_counter() - lead.wall_seconds
         collectors = [iter(t.collector) for t in self.members] if not lead.done else []
+        clock = self.clock
         while collectors and not lead.done:
-            batches = [next(c) for c in collectors]
-            metrics = [absorb_and_learn(t, b) for t, b in zip(self.members, batches, strict=True)]
+            with clock("collect"):
+                batches = [next(c) for c in collectors]
+            metrics = [absorb_and_learn(t, b, clock) for t, b in zip(self.members, batches, strict=True)]
             for k, m in enumerate(self._update(batches)):
                 metrics[k].update(m)
-            for k, t in enumerate(self.members):  # the acting policies follow the update
-                self.stacked.write_back(k, t.updater, optimizer_state=False)
+            with clock("write_back"):
+                for k, t in enumerate(self.members):  # the acting policies follow the update
+                    self.stacked.write_back(k, t.updater, optimizer_state=False)
             wall = time.perf_counter() - start
-            for t, m in zip(self.members, metrics, strict=True):
-                t.record(m, wall_seconds=wall)
+            with clock("log_and_evaluate"):
+                for t, m in zip(self.members, metrics, strict=True):
+                    t.record(m, wall_seconds=wall)
             if any([t.checkpoint_due() for t in self.members]):  # a list: every schedule advances
-                self.save()
+                with clock("checkpoint"):
+                    self.save()
             bar.update(batches[0].numel())
             bar.set_postfix(ret="/".join(f"{t.history[-1]['return_mean']:.0f}" if t.history else "-"
                                          for t in self.members))
@@ -129,17 +145,24 @@ class RunGroup:
         n = due.pop()
         if n <= 0:
             return [{} for _ in self.members]
+        clock = self.clock
         total: torch.Tensor | float = 0.0  # becomes a [K, metrics] tensor on the update's device
         if self.presample:
-            drawn = [sample_batches(t.buffer, n) for t in self.members]
-            for i in range(n):
-                total = total + self.stacked([d[i] for d in drawn])
+            with clock("sample"):
+                drawn = [sample_batches(t.buffer, n) for t in self.members]
+            with clock("sac_step"):
+                for i in range(n):
+                    total = total + self.stacked([d[i] for d in drawn])
         else:
             for _ in range(n):
-                total = total + self.stacked([t.buffer.sample() for t in self.members])
+                with clock("sample"):
+                    drawn = [t.buffer.sample() for t in self.members]
+                with clock("sac_step"):
+                    total = total + self.stacked(drawn)
         for t in self.members:
             t.updates += n
-        return [update_metrics(row) for row in total / n]
+        with clock("sac_step"):  # the metrics' .tolist() waits for a GPU's queued steps
+            return [update_metrics(row) for row in total / n]
 
     # ------------------------------------------------------------------ checkpoints
     def save(self) -> Path:
@@ -147,8 +170,9 @@ class RunGroup:
         for k, t in enumerate(self.members):
             self.stacked.write_back(k, t.updater)
         states = [t.state_dict() for t in self.members]
-        save_checkpoint({"run_dirs": [str(t.run_dir) for t in self.members], "members": states},
-                        self.checkpoint)
+        save_checkpoint({"run_dirs": [str(t.run_dir) for t in self.members], "members": states,
+                         "phase_seconds": self.clock.state_dict(),
+                         "phase_clock_from_frames": self.clock_from_frames}, self.checkpoint)
         for t, state in zip(self.members, states, strict=True):
             save_checkpoint(state, t.checkpoint_path)
         return self.checkpoint
@@ -164,13 +188,22 @@ class RunGroup:
             run.run.resume(member, must_match=run.must_match)
         # every member saved the same process-wide generators; set them once more after all loads
         restore_rng_states(state["members"][-1])
+        if "phase_seconds" in state:
+            self.clock.load_state_dict(state["phase_seconds"])
+            self.clock_from_frames = int(state.get("phase_clock_from_frames", 0))
+        else:  # written before groups kept a clock: the split covers the frames from here on
+            self.clock_from_frames = self.members[0].frames
 
     # ------------------------------------------------------------------ outputs
     def finish(self) -> list[dict[str, Any]]:
         """Closes every member and writes its outputs; eval.json records the group it trained in."""
         results = []
+        lead = self.members[0]
         group = {"members": len(self.runs), "bf16": self.bf16, "presample": self.presample,
-                 "fused_adam": self.fused_adam, "checkpoint": str(self.checkpoint)}
+                 "fused_adam": self.fused_adam, "checkpoint": str(self.checkpoint),
+                 "wall_seconds": round(lead.wall_seconds, 2),
+                 "phase_seconds": self.clock.split(lead.wall_seconds),
+                 "phase_clock_from_frames": self.clock_from_frames}
         for run in self.runs:
             run.close()
             result = {**run.finish(), "sac_updater": "stacked", "sac_bf16": self.bf16, "stacked_group": group}
