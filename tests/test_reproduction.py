@@ -365,23 +365,33 @@ def _member(method: str, checkpoint: str, wall: float, sac_step: float, **more: 
 
 def test_the_time_split_is_the_grid_clock_over_its_in_run_sac_floor() -> None:
     """Groups count once however many members report them; the clock over the floor is the
-    schedule's ratio times the walls' over the SAC step; runs trained alone are counted, not split."""
+    schedule's ratio times the walls' over the SAC step, and is given only when every run that
+    trained has a split (policy shaping trains nothing)."""
     results = {"sac_a": _member("sac", "s.pt", 100.0, 80.0, collect=15.0),
                "sac_b": _member("sac", "s.pt", 100.0, 80.0, collect=15.0),
                "eps_a": _member("eps", "e.pt", 200.0, 120.0, preferences=60.0),
                "eps_b": _member("eps", "e.pt", 200.0, 120.0, preferences=60.0),
-               "alone": {"method": "drlhp", "updates": 10, "wall_seconds": 50.0},
                "shaping": {"method": "policy_shaping", "updates": 0, "wall_seconds": 1.0}}
+    split = time_split(results, grid_seconds=200.0, cores=2, methods={"eps_a": "eps_oracle"})
+    assert sorted(split["by_method"]) == ["eps_oracle", "sac"]  # the grid's name where eval.json says eps
     split = time_split(results, grid_seconds=200.0, cores=2)
-    assert split["groups"] == 2 and split["runs_in_groups"] == 4 and split["runs_without_split"] == ["alone"]
+    assert split["groups"] == 2 and split["runs_in_groups"] == 4 and split["runs_without_split"] == []
     assert split["sac_step_core_seconds"] == 200.0 and split["floor_seconds_on_these_cores"] == 100.0
-    assert split["wall_core_seconds"] == 350.0 and split["walls_over_sac_step"] == 1.75
+    assert split["wall_core_seconds"] == 300.0 and split["walls_over_sac_step"] == 1.5
     assert split["grid_over_floor"] == 2.0
-    assert split["schedule_over_walls"] == pytest.approx(200 / 175, abs=1e-3)
+    assert split["schedule_over_walls"] == pytest.approx(200 / 150, abs=1e-3)
     assert split["by_method"]["eps"]["preferences"] == 60.0 and split["by_method"]["sac"]["collect"] == 15.0
-    table = time_markdown(split)
-    assert "**2.00×**" in table and "| eps | 200 |" in table and "1 runs trained alone" in table
-    assert time_split({"alone": results["alone"]}, 10.0, 2) is None
+    assert "**2.00×**" in time_markdown(split) and "| eps | 200 |" in time_markdown(split)
+    # a run trained alone, and a group from before groups kept a split: walls still, no clock ratio
+    old = {"method": "sac", "updates": 10, "wall_seconds": 90.0,
+           "stacked_group": {"members": 2, "checkpoint": "old.pt"}}
+    alone = {"method": "drlhp", "updates": 10, "wall_seconds": 50.0}
+    more = {**results, "alone": alone, "old_a": old, "old_b": old}
+    partial = time_split(more, grid_seconds=400.0, cores=2)
+    assert partial["runs_without_split"] == ["alone", "old_a", "old_b"] and "grid_over_floor" not in partial
+    assert partial["walls_over_sac_step"] == 1.5
+    assert "3 runs that trained have no split" in time_markdown(partial)
+    assert time_split({"alone": alone, "old_a": old}, 10.0, 2) is None
     with pytest.raises(ValueError, match="cores=0 is not allowed"):
         time_split(results, 200.0, cores=0)
 

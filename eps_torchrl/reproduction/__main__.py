@@ -167,7 +167,8 @@ def write_report(runs: list[Run], results: dict[str, dict[str, Any]], root: Path
     # the clock against the floor only once every run is in: a partial clock holds groups in flight
     finished = grid.get("finished", grid.get("runs")) == grid.get("runs")
     summary["time"] = time_split(results, grid.get("wall_seconds_all_calls") or (
-        grid.get("wall_seconds_all_calls_so_far") if finished else None), grid.get("cores", 1))
+        grid.get("wall_seconds_all_calls_so_far") if finished else None), grid.get("cores", 1),
+        methods={r.name: r.method for r in runs})
     text = json.dumps({"summary": summary, "runs": results}, indent=1)
     atomic_write(dest / "results.json", lambda f: f.write(text.encode()))
     table = heading + markdown(summary) + ("\n" + time_markdown(summary["time"]) if summary["time"] else "")
