@@ -70,9 +70,9 @@ class RunGroup:
             rounding differs). With ``presample=False`` and ``fused_adam=False`` a group of one
             is its run alone bit for bit.
 
-    ``clock`` sums the group's wall time by phase (:mod:`eps_torchrl.training.phase_clock`);
-    eval.json's ``stacked_group.phase_seconds`` records it, so the time above the SAC step is
-    known from the run itself.
+    The group's ``clock`` attribute sums its wall time by phase
+    (:mod:`eps_torchrl.training.phase_clock`); eval.json's ``stacked_group.phase_seconds``
+    records it, so the time above the SAC step is known from the run itself.
     """
 
     def __init__(self, runs: Sequence[BuiltRun], checkpoint: str | Path, bf16: bool = False,
