@@ -31,6 +31,7 @@ from eps_torchrl.reproduction import (
     with_pit_clearance,
     with_reference_explicability,
 )
+from eps_torchrl.reproduction.__main__ import calls_cores
 from eps_torchrl.reproduction.time_split import SPLIT, time_markdown, time_split
 from eps_torchrl.training.checkpoint import load_checkpoint
 
@@ -394,6 +395,11 @@ def test_the_time_split_is_the_grid_clock_over_its_in_run_sac_floor() -> None:
     assert time_split({"alone": alone, "old_a": old}, 10.0, 2) is None
     with pytest.raises(ValueError, match="cores=0 is not allowed"):
         time_split(results, 200.0, cores=0)
+    cluster = time_split(results, 200.0, cores=None)  # a Ray cluster's cores are not known here
+    assert "grid_over_floor" not in cluster and cluster["walls_over_sac_step"] == 1.5
+    # the report takes the cores from the clock's calls: one floor only if every call ran as many
+    assert calls_cores([{"cores": 2}, {"cores": 2}]) == 2
+    assert calls_cores([{"cores": 2}, {"cores": 1}]) is None and calls_cores([{"seconds": 5.0}]) is None
 
 
 def test_a_tiny_grid_trains_the_sac_seeds_of_two_domains_as_one_group(tmp_path: Path) -> None:

@@ -124,7 +124,8 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
             "stack_seeds": args.stack_seeds, "stack_sweep_seeds": args.stack_sweep_seeds,
             "stack_domains": args.stack_domains, "bf16": args.bf16, "device": args.device,
             "logger": args.logger, "wandb_mode": args.wandb_mode, "runs": len(runs),
-            "cores": 1 if args.local else (args.num_cpus or os.cpu_count() or 1)}  # tasks run at once
+            # tasks run at once (on a cluster: not known here, so no clock against the floor)
+            "cores": 1 if args.local else None if args.address else (args.num_cpus or os.cpu_count() or 1)}
     if args.report is not None:
         report_progress(runs, root, args.out / "grid_clock.json", args.report, grid)
         return
@@ -133,7 +134,8 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
     print(f"{len(runs)} runs, {already} already finished; logs in {root}", flush=True)
     start = time.perf_counter()
     cpu = cpu_record()  # each call's machine: a grid resumed elsewhere runs at another pace
-    clock = GridClock(args.out / "grid_clock.json", note={"finished_before": already, "cpu": cpu}).start()
+    clock = GridClock(args.out / "grid_clock.json",
+                      note={"finished_before": already, "cpu": cpu, "cores": grid["cores"]}).start()
     bar = tqdm(total=len(runs), initial=0, unit="run")
 
     def progress(run, result) -> None:
@@ -153,7 +155,7 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
     write_report(runs, results, root, args.out, grid | {
         "finished_before": already, "cpu_this_call": cpu,
         "wall_seconds_this_call": round(time.perf_counter() - start, 1),
-        "wall_seconds_all_calls": total, "calls": len(clock.calls)})
+        "wall_seconds_all_calls": total, "calls": len(clock.calls), "cores": calls_cores(clock.calls)})
 
 
 def write_report(runs: list[Run], results: dict[str, dict[str, Any]], root: Path, dest: Path,
@@ -167,7 +169,7 @@ def write_report(runs: list[Run], results: dict[str, dict[str, Any]], root: Path
     # the clock against the floor only once every run is in: a partial clock holds groups in flight
     finished = grid.get("finished", grid.get("runs")) == grid.get("runs")
     summary["time"] = time_split(results, grid.get("wall_seconds_all_calls") or (
-        grid.get("wall_seconds_all_calls_so_far") if finished else None), grid.get("cores", 1),
+        grid.get("wall_seconds_all_calls_so_far") if finished else None), grid.get("cores"),
         methods={r.name: r.method for r in runs})
     text = json.dumps({"summary": summary, "runs": results}, indent=1)
     atomic_write(dest / "results.json", lambda f: f.write(text.encode()))
@@ -191,7 +193,8 @@ def report_progress(runs: list[Run], root: Path, clock_file: Path, dest: Path, g
     if not finished:
         raise SystemExit(f"no run of this grid has finished under {root}; nothing to report")
     results = {r.name: json.loads((root / r.name / "eval.json").read_text()) for r in finished}
-    so_far = GridClock(clock_file).total_seconds if clock_file.is_file() else None
+    grid_clock = GridClock(clock_file) if clock_file.is_file() else None
+    so_far, calls = (grid_clock.total_seconds, grid_clock.calls) if grid_clock else (None, [])
     print(f"{len(finished)} of {len(runs)} runs finished", flush=True)
     clock = "" if so_far is None else f", after {so_far:,.0f} s of the grid's clock"
     if len(finished) < len(runs):
@@ -199,8 +202,15 @@ def report_progress(runs: list[Run], root: Path, clock_file: Path, dest: Path, g
                    f"(`eps-reproduce --report`; the claims and trends below are over those runs only).\n\n")
     else:
         heading = f"**All {len(runs)} runs of the grid had finished{clock}** (`eps-reproduce --report`).\n\n"
-    write_report(finished, results, root, dest, grid | {"finished": len(finished),
+    write_report(finished, results, root, dest, grid | {"finished": len(finished), "cores": calls_cores(calls),
                                                       "wall_seconds_all_calls_so_far": so_far}, heading)
+
+
+def calls_cores(calls: list[dict[str, Any]]) -> int | None:
+    """The tasks the grid ran at once, where every call of its clock ran as many (else None: the
+    clock cannot be set against one floor; a clock from before calls recorded it gives None too)."""
+    seen = {c.get("cores") for c in calls}
+    return seen.pop() if len(seen) == 1 else None
 
 
 if __name__ == "__main__":

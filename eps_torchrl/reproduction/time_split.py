@@ -44,18 +44,18 @@ def groups_of(results: Mapping[str, Mapping[str, Any]],
 
 
 def time_split(results: Mapping[str, Mapping[str, Any]], grid_seconds: float | None,
-               cores: int, methods: Mapping[str, str] | None = None) -> dict[str, Any] | None:
+               cores: int | None, methods: Mapping[str, str] | None = None) -> dict[str, Any] | None:
     """The grid's time against its in-run SAC floor (None when no finished group has a split).
 
     ``grid_seconds``: the grid's clock over all its calls (None: not known); ``cores``: the
-    tasks it ran at once; ``methods``: as in :func:`groups_of`. The groups' walls over their SAC
-    step cover the groups with a split. The clock is set against the floor only when every run
-    that trained has one: a run trained alone, or in a group from before groups kept a split, is
-    listed in ``runs_without_split`` (its time is in the clock, or not, if it was trained
-    elsewhere and copied in).
+    tasks it ran at once (None: not known, as on a Ray cluster); ``methods``: as in
+    :func:`groups_of`. The groups' walls over their SAC step cover the groups with a split. The
+    clock is set against the floor only when every run that trained has one: a run trained
+    alone, or in a group from before groups kept a split, is listed in ``runs_without_split``
+    (its time is in the clock, or not, if it was trained elsewhere and copied in).
     """
-    if cores < 1:
-        raise ValueError(f"cores={cores} is not allowed; allowed: >= 1")
+    if cores is not None and cores < 1:
+        raise ValueError(f"cores={cores} is not allowed; allowed: >= 1, or None when not known")
     groups = groups_of(results, methods)
     split = {k: g for k, g in groups.items() if g["phase_seconds"] is not None}
     if not split:
@@ -70,13 +70,14 @@ def time_split(results: Mapping[str, Mapping[str, Any]], grid_seconds: float | N
         for p in SPLIT:
             row[p] += g["phase_seconds"].get(p, 0.0)
     walls = sum(g["wall_seconds"] for g in split.values())
-    floor = phases["sac_step"] / cores
+    floor = phases["sac_step"] / cores if cores else None
     out: dict[str, Any] = {
         "cores": cores, "grid_seconds": grid_seconds, "groups": len(split),
         "runs_in_groups": len(in_split), "runs_without_split": without,
         "groups_with_partial_split": sorted(k for k, g in split.items() if g["phase_clock_from_frames"] > 0),
         "wall_core_seconds": round(walls, 1), "sac_step_core_seconds": phases["sac_step"],
-        "floor_seconds_on_these_cores": round(floor, 1), "phase_core_seconds": phases,
+        "floor_seconds_on_these_cores": None if floor is None else round(floor, 1),
+        "phase_core_seconds": phases,
         "by_method": {m: {k: round(v, 1) for k, v in row.items()} for m, row in sorted(by_method.items())},
         "walls_over_sac_step": round(walls / phases["sac_step"], 3) if phases["sac_step"] else None,
     }
