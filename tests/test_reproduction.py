@@ -393,6 +393,9 @@ def test_the_time_split_is_the_grid_clock_over_its_in_run_sac_floor() -> None:
     assert partial["walls_over_sac_step"] == 1.5
     assert "3 runs that trained have no split" in time_markdown(partial)
     assert time_split({"alone": alone, "old_a": old}, 10.0, 2) is None
+    no_updates = time_split({"a": _member("sac", "s.pt", 3.0, 0.0, collect=2.0)}, 3.0, 1)
+    assert no_updates["walls_over_sac_step"] is None and "grid_over_floor" not in no_updates
+    assert "no SAC update" in time_markdown(no_updates)
     with pytest.raises(ValueError, match="cores=0 is not allowed"):
         time_split(results, 200.0, cores=0)
     cluster = time_split(results, 200.0, cores=None)  # a Ray cluster's cores are not known here

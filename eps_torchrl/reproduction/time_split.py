@@ -97,8 +97,10 @@ def time_markdown(split: Mapping[str, Any]) -> str:
                      f"{s['sac_step_core_seconds']:,.0f} core-seconds of SAC steps over {s['cores']} at once).")
         lines.append(f"- Of that, the schedule (idle cores, last groups) is {s['schedule_over_walls']:.2f}× "
                      f"and the groups' walls over their SAC step {s['walls_over_sac_step']:.2f}×.")
-    else:
+    elif s["walls_over_sac_step"] is not None:
         lines.append(f"- The groups' walls are **{s['walls_over_sac_step']:.2f}×** their SAC step.")
+    else:  # e.g. a budget that ends before init_random_frames
+        lines.append("- The groups made no SAC update, so there is no floor to set their walls against.")
     if s["runs_without_split"]:
         lines.append(f"- {len(s['runs_without_split'])} runs that trained have no split (alone, or in a group "
                      "from before groups kept one), so the grid's clock is not set against the floor.")
