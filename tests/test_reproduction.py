@@ -400,6 +400,11 @@ def test_the_time_split_is_the_grid_clock_over_its_in_run_sac_floor() -> None:
         time_split(results, 200.0, cores=0)
     cluster = time_split(results, 200.0, cores=None)  # a Ray cluster's cores are not known here
     assert "grid_over_floor" not in cluster and cluster["walls_over_sac_step"] == 1.5
+    assert "are not known" in time_markdown(cluster)
+    resumed = {n: {**r, "stacked_group": {**r["stacked_group"], "phase_clock_from_frames": 300}}
+               if n.startswith("eps") else r for n, r in results.items()}
+    partial_clock = time_split(resumed, 200.0, cores=2)  # a group resumed from a checkpoint without a split
+    assert partial_clock["groups_with_partial_split"] == ["e.pt"] and "grid_over_floor" not in partial_clock
     # the report takes the cores from the clock's calls: one floor only if every call ran as many
     assert calls_cores([{"cores": 2}, {"cores": 2}]) == 2
     assert calls_cores([{"cores": 2}, {"cores": 1}]) is None and calls_cores([{"seconds": 5.0}]) is None

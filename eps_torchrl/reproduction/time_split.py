@@ -81,7 +81,7 @@ def time_split(results: Mapping[str, Mapping[str, Any]], grid_seconds: float | N
         "by_method": {m: {k: round(v, 1) for k, v in row.items()} for m, row in sorted(by_method.items())},
         "walls_over_sac_step": round(walls / phases["sac_step"], 3) if phases["sac_step"] else None,
     }
-    if grid_seconds and not without and floor:
+    if grid_seconds and not without and not out["groups_with_partial_split"] and floor:
         out["schedule_over_walls"] = round(grid_seconds / (walls / cores), 3)
         out["grid_over_floor"] = round(grid_seconds / floor, 3)
     return out
@@ -106,7 +106,11 @@ def time_markdown(split: Mapping[str, Any]) -> str:
                      "from before groups kept one), so the grid's clock is not set against the floor.")
     if s["groups_with_partial_split"]:
         lines.append(f"- {len(s['groups_with_partial_split'])} groups resumed from checkpoints without a "
-                     "split: their split misses the frames before the resume (its time is in `other`).")
+                     "split: their split misses the frames before the resume (its time is in `other`), "
+                     "so the grid's clock is not set against the floor.")
+    if s["cores"] is None:
+        lines.append("- The tasks the grid ran at once are not known (a Ray cluster, or calls with "
+                     "different counts), so the grid's clock is not set against the floor.")
     lines += ["", "Core-seconds by method and phase (the groups' own clocks):", "",
               "| method | wall | " + " | ".join(SPLIT) + " | wall ÷ sac_step |",
               "|---|" + "---|" * (len(SPLIT) + 2)]
