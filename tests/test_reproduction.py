@@ -31,7 +31,7 @@ from eps_torchrl.reproduction import (
     with_pit_clearance,
     with_reference_explicability,
 )
-from eps_torchrl.reproduction.__main__ import calls_cores
+from eps_torchrl.reproduction.clock import calls_cores
 from eps_torchrl.reproduction.time_split import SPLIT, time_markdown, time_split
 from eps_torchrl.training.checkpoint import load_checkpoint
 

@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None, default_out: Path = DEFAULT_OUT) -> None
     write_report(runs, results, root, args.out, grid | {
         "finished_before": already, "cpu_this_call": cpu,
         "wall_seconds_this_call": round(time.perf_counter() - start, 1),
-        "wall_seconds_all_calls": total, "calls": len(clock.calls), "cores": calls_cores(clock.calls)})
+        "wall_seconds_all_calls": total, "calls": len(clock.calls), "cores": clock.cores})
 
 
 def write_report(runs: list[Run], results: dict[str, dict[str, Any]], root: Path, dest: Path,
@@ -194,7 +194,7 @@ def report_progress(runs: list[Run], root: Path, clock_file: Path, dest: Path, g
         raise SystemExit(f"no run of this grid has finished under {root}; nothing to report")
     results = {r.name: json.loads((root / r.name / "eval.json").read_text()) for r in finished}
     grid_clock = GridClock(clock_file) if clock_file.is_file() else None
-    so_far, calls = (grid_clock.total_seconds, grid_clock.calls) if grid_clock else (None, [])
+    so_far, cores = (grid_clock.total_seconds, grid_clock.cores) if grid_clock else (None, None)
     print(f"{len(finished)} of {len(runs)} runs finished", flush=True)
     clock = "" if so_far is None else f", after {so_far:,.0f} s of the grid's clock"
     if len(finished) < len(runs):
@@ -202,15 +202,8 @@ def report_progress(runs: list[Run], root: Path, clock_file: Path, dest: Path, g
                    f"(`eps-reproduce --report`; the claims and trends below are over those runs only).\n\n")
     else:
         heading = f"**All {len(runs)} runs of the grid had finished{clock}** (`eps-reproduce --report`).\n\n"
-    write_report(finished, results, root, dest, grid | {"finished": len(finished), "cores": calls_cores(calls),
+    write_report(finished, results, root, dest, grid | {"finished": len(finished), "cores": cores,
                                                       "wall_seconds_all_calls_so_far": so_far}, heading)
-
-
-def calls_cores(calls: list[dict[str, Any]]) -> int | None:
-    """The tasks the grid ran at once, where every call of its clock ran as many (else None: the
-    clock cannot be set against one floor; a clock from before calls recorded it gives None too)."""
-    seen = {c.get("cores") for c in calls}
-    return seen.pop() if len(seen) == 1 else None
 
 
 if __name__ == "__main__":

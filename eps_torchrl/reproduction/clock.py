@@ -54,6 +54,11 @@ class GridClock:
     def total_seconds(self) -> float:
         return round(sum(c["seconds"] for c in self.calls), 1)
 
+    @property
+    def cores(self) -> int | None:
+        """The tasks the grid ran at once (:func:`calls_cores` of its calls)."""
+        return calls_cores(self.calls)
+
     def start(self) -> GridClock:
         self._t0 = time.monotonic()
         self.calls.append({"started": _now(), "last_seen": _now(), "seconds": 0.0, **self.note})
@@ -79,3 +84,10 @@ class GridClock:
             self._thread.join()
         self._write()
         return self.total_seconds
+
+
+def calls_cores(calls: list[dict[str, Any]]) -> int | None:
+    """The tasks the grid ran at once, where every call of its clock ran as many (else None: the
+    clock cannot be set against one floor; a clock from before calls recorded it gives None too)."""
+    seen = {c.get("cores") for c in calls}
+    return seen.pop() if len(seen) == 1 else None
